@@ -30,6 +30,27 @@ where
     result
 }
 
+/// Like [`write_atomically`] for writers that open the file themselves (an HDF5 library, say):
+/// `fill` gets the temporary path to create, which becomes `path` only if it succeeds.
+pub fn write_atomically_at<F>(path: &Path, fill: F) -> std::io::Result<()>
+where
+    F: FnOnce(&Path) -> std::io::Result<()>,
+{
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().ok_or_else(|| {
+        std::io::Error::new(std::io::ErrorKind::InvalidInput, format!("{} is not a file path", path.display()))
+    })?;
+    let temporary = dir.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
+    let result = fill(&temporary).and_then(|()| {
+        File::open(&temporary)?.sync_all()?;
+        std::fs::rename(&temporary, path)
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_file(&temporary);
+    }
+    result
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -26,6 +26,11 @@ enum Command {
         #[command(subcommand)]
         command: EnvCommand,
     },
+    /// Make, convert and inspect demonstration sets.
+    Demos {
+        #[command(subcommand)]
+        command: DemosCommand,
+    },
     /// Throughput benchmarks.
     Bench {
         #[command(subcommand)]
@@ -62,6 +67,64 @@ enum EnvCommand {
         /// Keep stepping after the episode terminates or is truncated.
         #[arg(long)]
         past_episode_end: bool,
+    },
+}
+
+/// The formats `demos inspect` and `demos convert` read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum DemoFormat {
+    /// A Minari dataset folder or its main_data.hdf5 (ours included).
+    Minari,
+    /// A D4RL kitchen HDF5 file (actions replayed).
+    D4rl,
+    /// A Relay Policy Learning .mjl log, or a folder of them (controls replayed).
+    Mjl,
+    /// The paper's human_memory_<task>.npz.
+    PaperNpz,
+}
+
+#[derive(Subcommand)]
+enum DemosCommand {
+    /// Run the scripted expert and write its successful episodes as a Minari dataset folder
+    /// (OUT/data/main_data.hdf5 + OUT/data/metadata.json), labelled synthetic.
+    Generate {
+        #[arg(long)]
+        task: Task,
+        /// Successful episodes to keep.
+        #[arg(long)]
+        episodes: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, value_enum, default_value = "paper")]
+        preset: Preset,
+        /// Dataset folder to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Episodes, steps, success rate, return and length statistics, and provenance of a set.
+    Inspect {
+        /// The file or folder.
+        path: PathBuf,
+        /// Task whose episodes to read (default: the task our own files record).
+        #[arg(long)]
+        task: Option<Task>,
+        #[arg(long, value_enum, default_value = "minari")]
+        format: DemoFormat,
+        /// Preset of the environment that replays D4RL and .mjl actions.
+        #[arg(long, value_enum, default_value = "paper")]
+        preset: Preset,
+    },
+    /// Read a set in any supported format and write it as a Minari dataset folder.
+    Convert {
+        path: PathBuf,
+        #[arg(long)]
+        task: Task,
+        #[arg(long, value_enum)]
+        format: DemoFormat,
+        #[arg(long, value_enum, default_value = "paper")]
+        preset: Preset,
+        #[arg(long)]
+        out: PathBuf,
     },
 }
 
@@ -153,6 +216,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             );
             Ok(ExitCode::SUCCESS)
         }
+        Command::Demos { command } => demos_command(command),
         Command::Bench { command: BenchCommand::Env { episodes, threads } } => {
             let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
             anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
@@ -203,4 +267,109 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+fn demos_command(command: DemosCommand) -> anyhow::Result<ExitCode> {
+    use kitchen_sac::demos::{d4rl, generate, minari, mjl, npz, DemonstrationSet};
+    let load_kitchen = |preset: Preset| -> anyhow::Result<(Arc<KitchenModel>, KitchenConfig)> {
+        let config = KitchenConfig::preset(preset, vec![Task::Microwave]);
+        let kitchen = Arc::new(KitchenModel::load_default(config.gravity).context("loading the kitchen model")?);
+        Ok((kitchen, config))
+    };
+    let read = |path: &std::path::Path, task: Task, format: DemoFormat, preset: Preset| -> anyhow::Result<DemonstrationSet> {
+        Ok(match format {
+            DemoFormat::Minari => minari::read(path, task, minari::Selection::UntilTaskCompleted)?,
+            DemoFormat::PaperNpz => npz::read(path, task)?,
+            DemoFormat::D4rl => {
+                let (kitchen, config) = load_kitchen(preset)?;
+                d4rl::read(path, &kitchen, &config, task, 0)?
+            }
+            DemoFormat::Mjl => {
+                let (kitchen, config) = load_kitchen(preset)?;
+                mjl::read(path, &kitchen, &config, task, 0)?
+            }
+        })
+    };
+    match command {
+        DemosCommand::Generate { task, episodes, seed, preset, out } => {
+            let (kitchen, config) = load_kitchen(preset)?;
+            let started = std::time::Instant::now();
+            let set = generate::generate(&kitchen, &config, task, episodes, seed)?;
+            let id = format!("kitchen-sac/scripted-{}-v0", task.slug());
+            let file = minari::write(&set, &out, &id)?;
+            println!("wrote {} ({} episodes, {} steps, {:.1} s)", file.display(), episodes, set.total_steps(), started.elapsed().as_secs_f64());
+            print!("{}", format_inspection(&set));
+        }
+        DemosCommand::Inspect { path, task, format, preset } => {
+            let task = match task {
+                Some(task) => task,
+                None if format == DemoFormat::Minari => recorded_task(&path)?,
+                None => anyhow::bail!("{}: give --task for the {format:?} format, which does not record one", path.display()),
+            };
+            let set = read(&path, task, format, preset)?;
+            print!("{}", format_inspection(&set));
+        }
+        DemosCommand::Convert { path, task, format, preset, out } => {
+            let set = read(&path, task, format, preset)?;
+            let id = format!("kitchen-sac/converted-{}-v0", task.slug());
+            let file = minari::write(&set, &out, &id)?;
+            println!("wrote {}", file.display());
+            print!("{}", format_inspection(&set));
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The task a Minari file of ours records in its provenance, or the only task of another one.
+fn recorded_task(path: &std::path::Path) -> anyhow::Result<Task> {
+    let file = kitchen_sac::demos::minari::data_file(path);
+    let tasks = kitchen_sac::demos::minari::stored_tasks(&file)?;
+    match tasks.as_slice() {
+        [task] => Ok(*task),
+        _ => anyhow::bail!(
+            "{}: holds the tasks {}; choose one with --task",
+            file.display(),
+            tasks.iter().map(|t| format!("{:?}", t.name())).collect::<Vec<_>>().join(", ")
+        ),
+    }
+}
+
+fn format_inspection(set: &kitchen_sac::demos::DemonstrationSet) -> String {
+    let s = set.stats();
+    let p = set.provenance();
+    let mut out = format!(
+        "task:          {}\nsource:        {}{}\ngenerator:     {}\n",
+        set.task(),
+        p.source,
+        if p.synthetic { " (SYNTHETIC: scripted, not human demonstrations)" } else { "" },
+        p.generator
+    );
+    if let Some(seed) = p.seed {
+        out += &format!("seed:          {seed}\n");
+    }
+    if let Some(origin) = &p.origin {
+        out += &format!("read from:     {origin}\n");
+    }
+    out += &format!(
+        "episodes:      {}\nsteps:         {}\nobservation:   {} values (59 + goal {} + goal {})\nsuccess rate:  {:.1} % ({} of {})\nreturn:        mean {:.3}, min {:.3}, max {:.3}\nlength:        mean {:.1}, min {}, max {}\ncontent hash:  {}\n",
+        s.episodes,
+        s.steps,
+        set.width(),
+        set.task().goal().len(),
+        set.task().goal().len(),
+        100.0 * s.success_rate,
+        s.successes,
+        s.episodes,
+        s.return_mean,
+        s.return_min,
+        s.return_max,
+        s.length_mean,
+        s.length_min,
+        s.length_max,
+        set.content_hash()
+    );
+    for note in &p.notes {
+        out += &format!("note:          {note}\n");
+    }
+    out
 }

@@ -7,7 +7,7 @@
 //! - [`assets`]: where the kitchen model files are;
 //! - [`env`]: the environment interface and FrankaKitchen-v1;
 //! - [`rollout`]: replaying a list of actions through an environment into a trace;
-//! - [`demos`]: demonstrations (the scripted expert);
+//! - [`demos`]: demonstration sets, the scripted expert, the file formats and the cache;
 //! - [`buffer`]: the weighted replay buffer (demonstrations + the agent's own data);
 //! - [`schedule`]: the phases and their expert ratios; [`method`]: the three compared methods;
 //! - [`agent`]: Soft Actor-Critic on candle;

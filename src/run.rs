@@ -110,28 +110,6 @@ pub enum RunOutcome {
     Diverged { episode: usize, update: usize },
 }
 
-/// A demonstration transition, owned.
-#[derive(Debug, Clone, PartialEq)]
-pub struct OwnedTransition {
-    pub observation: Vec<f64>,
-    pub action: Vec<f64>,
-    pub reward: f64,
-    pub next_observation: Vec<f64>,
-    pub terminated: bool,
-}
-
-impl OwnedTransition {
-    pub fn as_transition(&self) -> Transition<'_> {
-        Transition {
-            observation: &self.observation,
-            action: &self.action,
-            reward: self.reward,
-            next_observation: &self.next_observation,
-            terminated: self.terminated,
-        }
-    }
-}
-
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
     #[error("invalid run configuration: {0}")]
@@ -168,7 +146,7 @@ pub fn evaluate<E: Environment>(agent: &Sac, env: &mut E, episodes: usize, seed:
 pub fn train<E: Environment>(
     env: &mut E,
     eval_env: &mut E,
-    demonstrations: &[OwnedTransition],
+    demonstrations: &[Transition<'_>],
     config: &RunConfig,
     sink: &mut dyn Sink,
 ) -> Result<RunOutcome, RunError> {
@@ -185,7 +163,7 @@ pub fn train<E: Environment>(
     let mut buffer = ReplayBuffer::new(obs_size, act_size, sac.buffer_capacity, config.mixing);
     if config.schedule.uses_demonstrations() {
         for t in demonstrations {
-            buffer.add_expert(&t.as_transition())?;
+            buffer.add_expert(t)?;
         }
     }
 

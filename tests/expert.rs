@@ -3,7 +3,7 @@
 mod common;
 
 use common::*;
-use kitchen_sac::demos::expert::{ExpertError, ScriptedExpert};
+use kitchen_sac::demos::expert::ScriptedExpert;
 use kitchen_sac::env::kitchen::{KitchenConfig, Preset, Task};
 use kitchen_sac::env::Environment;
 
@@ -24,18 +24,12 @@ fn solve(task: Task, preset: Preset, seed: u64) -> (bool, usize) {
 }
 
 #[test]
-fn expert_opens_the_microwave_and_the_slide_cabinet() {
-    for (task, preset, seed) in [(Task::Microwave, Preset::Gymnasium, 1), (Task::Microwave, Preset::Paper, 2), (Task::SlideCabinet, Preset::Gymnasium, 3)] {
-        let (success, length) = solve(task, preset, seed);
+fn expert_solves_every_task_under_both_presets() {
+    let mut cases: Vec<(Task, Preset)> = Task::ALL.iter().map(|&t| (t, Preset::Gymnasium)).collect();
+    cases.extend(Task::PAPER.iter().map(|&t| (t, Preset::Paper)));
+    for (seed, (task, preset)) in cases.into_iter().enumerate() {
+        let (success, length) = solve(task, preset, seed as u64);
         assert!(success, "{task} ({preset:?}, seed {seed}) not solved in {length} steps");
-        assert!(length < 150, "{task}: {length} steps");
+        assert!(length < 200, "{task}: {length} steps");
     }
-}
-
-#[test]
-fn tasks_without_a_strategy_say_so() {
-    let env = kitchen(gymnasium(vec![Task::Kettle]));
-    let err = ScriptedExpert::new(&env, Task::Kettle).err().expect("no kettle strategy yet");
-    assert!(matches!(err, ExpertError::Unsupported(Task::Kettle)));
-    assert!(err.to_string().contains("kettle"), "{err}");
 }

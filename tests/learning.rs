@@ -6,8 +6,9 @@ use kitchen_sac::agent::{Alpha, SacConfig};
 use kitchen_sac::buffer::Mixing;
 use kitchen_sac::env::kitchen::{KitchenConfig, KitchenEnv, Preset, Task};
 use kitchen_sac::env::pendulum::Pendulum;
-use kitchen_sac::env::Environment;
-use kitchen_sac::run::{train, EpisodeRecord, MemorySink, OwnedTransition, RunConfig, RunOutcome};
+use kitchen_sac::demos::{generate, DemonstrationSet};
+use kitchen_sac::env::kitchen::{KitchenModel, ObservationLayout};
+use kitchen_sac::run::{train, EpisodeRecord, MemorySink, RunConfig, RunOutcome};
 use kitchen_sac::schedule::{Phase, Schedule};
 
 fn tiny_sac() -> SacConfig {
@@ -83,40 +84,23 @@ fn a_schedule_that_needs_demonstrations_without_any_is_an_error() {
     assert!(err.to_string().contains("schedule[0].expert_ratio"), "{err}");
 }
 
-/// Demonstrations the test makes itself: a few short kitchen episodes of a fixed action pattern.
-fn kitchen_demonstrations(env: &mut KitchenEnv, episodes: usize) -> Vec<OwnedTransition> {
-    let mut out = Vec::new();
-    for e in 0..episodes {
-        let (mut obs, _) = env.reset(Some(100 + e as u64));
-        for t in 0.. {
-            let action: Vec<f64> = (0..9).map(|j| 0.5 * ((t + j) as f64 * 0.3).sin()).collect();
-            let step = env.step(&action).unwrap();
-            out.push(OwnedTransition {
-                observation: obs,
-                action,
-                reward: step.reward,
-                next_observation: step.observation.clone(),
-                terminated: step.terminated,
-            });
-            obs = step.observation;
-            if step.terminated || step.truncated {
-                break;
-            }
-        }
-    }
-    out
+/// Two scripted microwave demonstrations under the paper preset.
+fn kitchen_demonstrations() -> DemonstrationSet {
+    let config = KitchenConfig::preset(Preset::Paper, vec![Task::Microwave]);
+    let kitchen = std::sync::Arc::new(KitchenModel::load_default(config.gravity).unwrap());
+    generate::generate(&kitchen, &config, Task::Microwave, 2, 0).unwrap()
 }
 
 #[test]
 fn three_phase_kitchen_run_switches_phases_and_is_deterministic() {
     let mut kitchen = KitchenConfig::preset(Preset::Paper, vec![Task::Microwave]);
     kitchen.max_episode_steps = 12;
-    let mut demo_env = KitchenEnv::new(kitchen.clone()).unwrap();
-    let demonstrations = kitchen_demonstrations(&mut demo_env, 3);
-    assert_eq!(demonstrations.len(), 36);
+    let set = kitchen_demonstrations();
+    let demonstrations: Vec<_> = set.transitions(ObservationLayout::GoalConditioned).collect();
     assert_eq!(demonstrations[0].observation.len(), 61);
+    let n = demonstrations.len();
     let config = RunConfig {
-        sac: SacConfig { warmup_transitions: 40, updates_per_step: 1, ..tiny_sac() },
+        sac: SacConfig { warmup_transitions: n + 4, updates_per_step: 1, ..tiny_sac() },
         schedule: Schedule {
             phases: vec![
                 Phase { episodes: 1, expert_ratio: 0.5 },
@@ -138,7 +122,7 @@ fn three_phase_kitchen_run_switches_phases_and_is_deterministic() {
         (outcome, timeless(sink))
     };
     let (outcome, sink) = run();
-    // 36 demonstrations + k agent steps exceed the 40-transition warm-up from step k = 5 on.
+    // n demonstrations + k agent steps reach the (n + 4)-transition warm-up from step k = 5 on.
     assert_eq!(outcome, RunOutcome::Done { episodes: 3, env_steps: 36, updates: 36 - 5 });
     let phases: Vec<(usize, f64)> = sink.episodes.iter().map(|e| (e.phase, e.expert_ratio)).collect();
     assert_eq!(phases, vec![(0, 0.5), (1, 0.25), (2, 0.0)]);

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use rayon::prelude::*;
 
-use crate::demos::expert::{ExpertError, ScriptedExpert};
+use crate::demos::expert::ScriptedExpert;
 use crate::env::kitchen::{KitchenConfig, KitchenEnv, KitchenModel, Preset, Task};
 use crate::env::Environment;
 
@@ -22,11 +22,7 @@ pub struct ExpertRow {
 /// One episode; returns (success, length).
 fn episode(kitchen: &Arc<KitchenModel>, config: &KitchenConfig, task: Task, seed: u64) -> anyhow::Result<Option<(bool, usize)>> {
     let mut env = KitchenEnv::with_model(kitchen.clone(), config.clone())?;
-    let mut expert = match ScriptedExpert::new(&env, task) {
-        Ok(expert) => expert,
-        Err(ExpertError::Unsupported(_)) => return Ok(None),
-        Err(e) => return Err(e.into()),
-    };
+    let mut expert = ScriptedExpert::new(&env, task)?;
     let (mut obs, _) = env.reset(Some(seed));
     expert.begin_episode(&env, seed);
     loop {

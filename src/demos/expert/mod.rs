@@ -1,18 +1,25 @@
 //! The scripted expert: Cartesian control ([`controller`]) and one small state machine per task.
 //!
-//! Handle tasks (microwave, slide cabinet, hinge cabinet) share one machine: pre-grasp 10 cm in
-//! front of the vertical handle bar → approach → close the fingers around it → move along the
-//! joint's path (the hinge's arc, the slide's axis), closed-loop on the handle's current
-//! position, the gripper turning with the door → release. Variety comes from the seed: a
-//! jitter of the pre-grasp point.
+//! Every task runs the same four-stage machine — pre-grasp → approach → grasp → move → release —
+//! and differs only in its [`Motion`]: where the gripper takes hold and how it moves the joint.
+//!
+//! - Handles (microwave, slide cabinet, hinge cabinet): fingers closed around the vertical handle
+//!   bar, then carried along the hinge's arc or the slide's axis, closed-loop on the handle's
+//!   current position, the gripper turning with the door.
+//! - Knobs (top and bottom burner): fingers closed around the knob's bar, which lies on the
+//!   knob's axis; then the wrist turns about that axis.
+//! - Lever (light switch): closed fingers placed beside the lever's tip and pushed along its arc.
+//! - Carry (kettle): the wrist rolled a quarter turn so the fingers close vertically around the
+//!   horizontal handle bar; the kettle is lifted 4 cm and carried towards its goal burner.
+//!
+//! If the object slips out of the fingers while moving, the machine goes back to the approach
+//! and takes hold again. Variety comes from the seed: up to three random arm actions before the
+//! machine starts (the start pose), jitter of the pre-grasp point (a waypoint), of the step cap
+//! and of the lead (how far ahead of the object the target is set): the speeds.
 //!
 //! The expert acts only through the environment's action interface (normalised joint
 //! velocities), so its transitions are exactly what an agent would see. It reads the simulation
 //! state (privileged information) to decide; demonstrations record only observations.
-//!
-//! Status: microwave and slide cabinet work (see `bench expert`); under standard gravity the
-//! hinge cabinet opens too slowly (0.78 rad of the 1.15 needed by step 280; it succeeds under the
-//! paper's gravity); the burners, light switch and kettle have no machine yet.
 
 pub mod controller;
 
@@ -23,33 +30,78 @@ use controller::{CartesianController, Pose};
 use crate::env::kitchen::{KitchenEnv, Task, ROBOT_DOFS};
 use crate::sim::SimError;
 
-/// How the handle moves when the task is done.
+/// How the expert moves the task's joint once it has hold of it.
 #[derive(Debug, Clone, Copy, PartialEq)]
-enum Path {
-    /// About the joint's (vertical) axis; `sign` is the direction of increasing completion.
+enum Motion {
+    /// Carry the handle about the joint's vertical axis; `sign` is the direction of completion.
     Hinge { sign: f64 },
-    /// Along the joint's axis.
+    /// Carry the handle along the joint's axis.
     Slide { sign: f64 },
+    /// Turn the wrist about the knob's axis.
+    Knob { sign: f64 },
+    /// Push the lever's tip along its arc about the joint's vertical axis.
+    Lever { sign: f64 },
+    /// Lift the object (a free body) by its handle and carry it towards this position.
+    Carry { goal: [f64; 3] },
 }
 
-/// A handle task: the handle's site, the joint it opens, how, and where to let go.
+/// Where and how the expert takes hold of a task's object, and when it lets go.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct HandleTask {
-    handle_site: &'static str,
+struct Strategy {
+    site: &'static str,
     joint: &'static str,
-    path: Path,
-    /// Joint position past which the expert releases the handle.
+    motion: Motion,
+    /// Offset from the site to the point the end-effector goes to when taking hold.
+    hold_offset: [f64; 3],
+    /// Joint position past which the expert lets go (for `Carry`: distance to the goal, m).
     release_at: f64,
+    /// Whether the fingers close when taking hold.
+    close: bool,
+    /// Share of a door's rotation the gripper follows. Following it fully keeps the pull along
+    /// the approach axis, where only friction holds the handle; a heavy door slips out of the
+    /// fingers that way, so its gripper keeps its orientation and the pull, turning with the
+    /// door, comes to press on a finger's face.
+    turn_with_joint: f64,
 }
 
-fn handle_task(task: Task) -> Option<HandleTask> {
+/// Roll of the wrist about the approach direction (world y) for a task: the kettle's handle
+/// bar is horizontal, so the fingers must close vertically around it.
+fn wrist_roll(motion: Motion) -> f64 {
+    match motion {
+        Motion::Carry { .. } => -std::f64::consts::FRAC_PI_2,
+        _ => 0.0,
+    }
+}
+
+fn strategy(task: Task) -> Strategy {
+    let handle = |site, joint, motion, release_at| Strategy { site, joint, motion, hold_offset: [0.0, -0.005, 0.0], release_at, close: true, turn_with_joint: 1.0 };
     match task {
-        Task::Microwave => Some(HandleTask { handle_site: "microhandle_site", joint: "microwave", path: Path::Hinge { sign: -1.0 }, release_at: -0.9 }),
-        Task::HingeCabinet => {
-            Some(HandleTask { handle_site: "hinge_site2", joint: "right_hinge_cabinet", path: Path::Hinge { sign: 1.0 }, release_at: 1.55 })
-        }
-        Task::SlideCabinet => Some(HandleTask { handle_site: "slide_site", joint: "slide_cabinet", path: Path::Slide { sign: 1.0 }, release_at: 0.40 }),
-        _ => None,
+        Task::Microwave => handle("microhandle_site", "microwave", Motion::Hinge { sign: -1.0 }, -0.9),
+        Task::HingeCabinet => Strategy {
+            turn_with_joint: 0.0,
+            ..handle("hinge_site2", "right_hinge_cabinet", Motion::Hinge { sign: 1.0 }, 1.55)
+        },
+        Task::SlideCabinet => handle("slide_site", "slide_cabinet", Motion::Slide { sign: 1.0 }, 0.40),
+        Task::TopBurner => handle("knob4_site", "knob_Joint_4", Motion::Knob { sign: -1.0 }, -1.05),
+        Task::BottomBurner => handle("knob2_site", "knob_Joint_2", Motion::Knob { sign: -1.0 }, -1.05),
+        Task::LightSwitch => Strategy {
+            site: "light_site",
+            joint: "light_switch",
+            motion: Motion::Lever { sign: -1.0 },
+            hold_offset: [0.035, -0.01, 0.0],
+            release_at: -0.68,
+            close: true,
+            turn_with_joint: 0.0,
+        },
+        Task::Kettle => Strategy {
+            site: "kettle_site",
+            joint: "kettle",
+            motion: Motion::Carry { goal: [-0.23, 0.75, 1.62] },
+            hold_offset: [0.0, -0.005, 0.0],
+            release_at: 0.05,
+            close: true,
+            turn_with_joint: 0.0,
+        },
     }
 }
 
@@ -65,8 +117,6 @@ enum Stage {
 /// Errors building an expert.
 #[derive(Debug, thiserror::Error)]
 pub enum ExpertError {
-    #[error("the scripted expert has no strategy for task {0} yet")]
-    Unsupported(Task),
     #[error(transparent)]
     Sim(#[from] SimError),
 }
@@ -74,7 +124,7 @@ pub enum ExpertError {
 /// The scripted expert for one task, for one episode at a time.
 pub struct ScriptedExpert {
     controller: CartesianController,
-    task: HandleTask,
+    strategy: Strategy,
     site: usize,
     joint: usize,
     qpos_index: usize,
@@ -82,40 +132,63 @@ pub struct ScriptedExpert {
     steps: usize,
     start_rotation: [f64; 9],
     start_joint: f64,
+    start_hold_height: f64,
     jitter: [f64; 3],
+    lead: f64,
+    /// Random actions the episode starts with (0 to 3 steps).
+    wander: Vec<[f64; ROBOT_DOFS]>,
 }
 
 const OPEN: f64 = 0.04;
 const CLOSED: f64 = 0.0;
 
-fn rotate_z(angle: f64, r: &[f64; 9]) -> [f64; 9] {
+/// `R(axis, angle) · m` for a row-major rotation matrix `m` and a unit `axis` (Rodrigues).
+fn rotate(axis: &[f64; 3], angle: f64, m: &[f64; 9]) -> [f64; 9] {
     let (s, c) = angle.sin_cos();
-    let mut out = [0.0; 9];
-    for col in 0..3 {
-        let (x, y, z) = (r[col], r[3 + col], r[6 + col]);
-        out[col] = c * x - s * y;
-        out[3 + col] = s * x + c * y;
-        out[6 + col] = z;
-    }
-    out
+    let [x, y, z] = *axis;
+    let t = 1.0 - c;
+    let r = [
+        [t * x * x + c, t * x * y - s * z, t * x * z + s * y],
+        [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
+        [t * x * z - s * y, t * y * z + s * x, t * z * z + c],
+    ];
+    std::array::from_fn(|i| {
+        let (row, col) = (i / 3, i % 3);
+        (0..3).map(|k| r[row][k] * m[3 * k + col]).sum()
+    })
+}
+
+fn add(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+
+fn scale(a: &[f64; 3], k: f64) -> [f64; 3] {
+    [a[0] * k, a[1] * k, a[2] * k]
+}
+
+fn unit(a: &[f64; 3]) -> [f64; 3] {
+    scale(a, 1.0 / controller::norm(a).max(1e-9))
 }
 
 impl ScriptedExpert {
     pub fn new(env: &KitchenEnv, task: Task) -> Result<ScriptedExpert, ExpertError> {
-        let handle = handle_task(task).ok_or(ExpertError::Unsupported(task))?;
+        let strategy = strategy(task);
         let model = env.kitchen().model();
-        let joint = model.joint(handle.joint)?;
+        let joint = model.joint(strategy.joint)?;
         Ok(ScriptedExpert {
             controller: CartesianController::new(env)?,
-            site: model.site(handle.handle_site)?,
+            site: model.site(strategy.site)?,
             qpos_index: joint.qpos_address,
             joint: joint.id,
-            task: handle,
+            strategy,
             stage: Stage::PreGrasp,
             steps: 0,
             start_rotation: [0.0; 9],
             start_joint: 0.0,
+            start_hold_height: 0.0,
             jitter: [0.0; 3],
+            lead: 0.04,
+            wander: Vec::new(),
         })
     }
 
@@ -123,57 +196,122 @@ impl ScriptedExpert {
     pub fn begin_episode(&mut self, env: &KitchenEnv, seed: u64) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         self.jitter = std::array::from_fn(|_| rng.random_range(-0.01..0.01));
+        self.lead = rng.random_range(0.035..0.045);
+        self.controller.max_step = rng.random_range(0.025..0.035);
+        self.wander = (0..rng.random_range(0..4)).map(|_| std::array::from_fn(|_| rng.random_range(-0.3..0.3))).collect();
         self.stage = Stage::PreGrasp;
         self.steps = 0;
-        self.start_rotation = self.controller.pose(env).rotation;
+        self.start_rotation = rotate(&[0.0, 1.0, 0.0], wrist_roll(self.strategy.motion), &self.controller.pose(env).rotation);
+        self.start_hold_height = env.data().site_xpos(self.site)[2] + self.strategy.hold_offset[2];
         self.start_joint = env.data().qpos()[self.qpos_index];
+    }
+
+    /// The stage the machine is in, for diagnostics.
+    pub fn stage(&self) -> &'static str {
+        match self.stage {
+            Stage::PreGrasp => "pre-grasp",
+            Stage::Approach => "approach",
+            Stage::Grasp { .. } => "grasp",
+            Stage::Move => "move",
+            Stage::Release => "release",
+        }
     }
 
     /// The next action, given the environment and its latest observation.
     pub fn act(&mut self, env: &KitchenEnv, observation: &[f64]) -> [f64; ROBOT_DOFS] {
+        // A few random arm actions first, so episodes start from different poses.
+        if self.steps < self.wander.len() {
+            let mut action = self.wander[self.steps];
+            action[7] = 0.0;
+            action[8] = 0.0;
+            self.steps += 1;
+            return action;
+        }
         let data = env.data();
-        let handle = data.site_xpos(self.site);
+        let site = data.site_xpos(self.site);
         let joint = data.qpos()[self.qpos_index];
-        let rotation = match self.task.path {
-            Path::Hinge { .. } => rotate_z(joint - self.start_joint, &self.start_rotation),
-            Path::Slide { .. } => self.start_rotation,
+        let (anchor, axis) = data.joint_frame(self.joint);
+        let hold = add(&site, &self.strategy.hold_offset);
+        let turned = joint - self.start_joint;
+        let rotation = match self.strategy.motion {
+            Motion::Hinge { .. } => rotate(&axis, self.strategy.turn_with_joint * turned, &self.start_rotation),
+            Motion::Knob { sign } if self.stage == Stage::Move => rotate(&axis, turned + sign * 0.3, &self.start_rotation),
+            Motion::Knob { .. } => rotate(&axis, turned, &self.start_rotation),
+            _ => self.start_rotation,
         };
-        let offset = |dy: f64| [handle[0], handle[1] + dy, handle[2]];
+        let finger_hold = if self.strategy.close { CLOSED } else { OPEN };
+        // A lever is pushed with closed fingers from the start: open ones would straddle it.
+        let finger_reach = match self.strategy.motion {
+            Motion::Lever { .. } => finger_hold,
+            _ => OPEN,
+        };
         let (position, finger) = match self.stage {
-            Stage::PreGrasp => {
-                let p = offset(-0.10);
-                ([p[0] + self.jitter[0], p[1] + self.jitter[1], p[2] + self.jitter[2]], OPEN)
-            }
-            Stage::Approach => (offset(-0.005), OPEN),
-            Stage::Grasp { .. } => (offset(-0.005), CLOSED),
+            Stage::PreGrasp => (add(&add(&hold, &[0.0, -0.10, 0.0]), &self.jitter), finger_reach),
+            Stage::Approach => (hold, finger_reach),
+            Stage::Grasp { .. } => (hold, finger_hold),
             Stage::Move => {
-                let (anchor, axis) = data.joint_frame(self.joint);
-                let direction = match self.task.path {
-                    Path::Hinge { sign } => {
-                        // Tangent of the arc: sign · ẑ × r, r the handle's offset from the axis.
-                        let r = [handle[0] - anchor[0], handle[1] - anchor[1], 0.0];
-                        let t = [-r[1] * sign, r[0] * sign, 0.0];
-                        let n = controller::norm(&t).max(1e-9);
-                        [t[0] / n, t[1] / n, 0.0]
+                let direction = match self.strategy.motion {
+                    Motion::Hinge { sign } | Motion::Lever { sign } => {
+                        // Tangent of the arc: sign · â × r, r the site's offset from the axis.
+                        let r = controller::sub(&site, &anchor);
+                        unit(&scale(&cross(&axis, &r), sign))
                     }
-                    Path::Slide { sign } => [axis[0] * sign, axis[1] * sign, axis[2] * sign],
+                    Motion::Slide { sign } => scale(&axis, sign),
+                    Motion::Knob { .. } => [0.0; 3],
+                    Motion::Carry { goal } => {
+                        let to_goal = controller::sub(&goal, &[data.qpos()[self.qpos_index], data.qpos()[self.qpos_index + 1], goal[2]]);
+                        unit(&[to_goal[0], to_goal[1], 0.0])
+                    }
                 };
-                ([handle[0] + 0.04 * direction[0], handle[1] + 0.04 * direction[1], handle[2] + 0.04 * direction[2]], CLOSED)
+                let mut target = add(&hold, &scale(&direction, self.lead));
+                if let Motion::Carry { .. } = self.strategy.motion {
+                    // Lift clear of the burner rims while carrying.
+                    target[2] = self.start_hold_height + 0.04;
+                }
+                (target, finger_hold)
             }
-            Stage::Release => (handle, OPEN),
+            Stage::Release => (add(&hold, &[0.0, -0.05, 0.0]), OPEN),
         };
         let (action, distance) = self.controller.action(env, observation, &Pose { position, rotation }, finger);
         self.steps += 1;
-        let sign = match self.task.path {
-            Path::Hinge { sign } | Path::Slide { sign } => sign,
+        let done = match self.strategy.motion {
+            Motion::Hinge { sign } | Motion::Slide { sign } | Motion::Knob { sign } | Motion::Lever { sign } => {
+                sign * (joint - self.strategy.release_at) > 0.0
+            }
+            Motion::Carry { goal } => {
+                let q = data.qpos();
+                let dx = q[self.qpos_index] - goal[0];
+                let dy = q[self.qpos_index + 1] - goal[1];
+                (dx * dx + dy * dy).sqrt() < self.strategy.release_at
+            }
         };
+        // The object slipped out of the fingers: open them and take hold again.
+        let slipped = controller::norm(&controller::sub(&self.controller.pose(env).position, &hold)) > 0.035;
         self.stage = match self.stage {
+            Stage::Move if slipped && !done => Stage::Approach,
             Stage::PreGrasp if distance < 0.015 => Stage::Approach,
             Stage::Approach if distance < 0.008 => Stage::Grasp { since: self.steps },
             Stage::Grasp { since } if self.steps - since > 4 => Stage::Move,
-            Stage::Move if sign * (joint - self.task.release_at) > 0.0 => Stage::Release,
+            Stage::Move if done => Stage::Release,
             stage => stage,
         };
         action
+    }
+}
+
+fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rotation_about_z_by_a_quarter_turn_maps_x_to_y() {
+        let identity = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+        let r = rotate(&[0.0, 0.0, 1.0], std::f64::consts::FRAC_PI_2, &identity);
+        // Column 0 (the image of x̂) is (0, 1, 0).
+        assert!((r[0]).abs() < 1e-12 && (r[3] - 1.0).abs() < 1e-12 && r[6].abs() < 1e-12);
     }
 }

@@ -138,6 +138,30 @@ impl KitchenEnv {
         Ok(self.data.set_state(qpos, qvel)?)
     }
 
+    /// A reset that starts the episode from `qpos`, `qvel` instead of `INIT_QPOS`: for replaying
+    /// a log recorded from another start. Random streams behave as in [`Environment::reset`].
+    pub fn reset_to_state(&mut self, seed: Option<u64>, qpos: &[f64], qvel: &[f64]) -> Result<(Vec<f64>, KitchenInfo), EnvError> {
+        for (what, values) in [("qpos", qpos), ("qvel", qvel)] {
+            if let Some(index) = values.iter().position(|v| !v.is_finite()) {
+                return Err(EnvError::StateNotFinite { what, index, value: values[index] });
+            }
+        }
+        self.start_episode(seed, qpos, qvel)
+    }
+
+    fn start_episode(&mut self, seed: Option<u64>, qpos: &[f64], qvel: &[f64]) -> Result<(Vec<f64>, KitchenInfo), EnvError> {
+        if let Some(seed) = seed {
+            self.rng = NumpyRng::from_seed(seed);
+        }
+        self.data.reset();
+        self.data.set_state(qpos, qvel)?;
+        self.tasks_to_complete = self.config.tasks.clone();
+        self.episode_task_completions.clear();
+        self.elapsed_steps = 0;
+        let observation = self.observe();
+        Ok((observation, self.info(Vec::new())))
+    }
+
     /// The noise-free `qpos` values a task watches.
     pub fn achieved_goal(&self, task: Task) -> Vec<f64> {
         let qpos = self.data.qpos();
@@ -215,19 +239,8 @@ impl Environment for KitchenEnv {
     }
 
     fn reset(&mut self, seed: Option<u64>) -> (Vec<f64>, KitchenInfo) {
-        if let Some(seed) = seed {
-            self.rng = NumpyRng::from_seed(seed);
-        }
-        self.data.reset();
         let zero_qvel = vec![0.0; self.kitchen.model().nv()];
-        self.data
-            .set_state(&INIT_QPOS, &zero_qvel)
-            .expect("INIT_QPOS has nq entries: checked when the model was loaded");
-        self.tasks_to_complete = self.config.tasks.clone();
-        self.episode_task_completions.clear();
-        self.elapsed_steps = 0;
-        let observation = self.observe();
-        (observation, self.info(Vec::new()))
+        self.start_episode(seed, &INIT_QPOS, &zero_qvel).expect("INIT_QPOS has nq entries: checked when the model was loaded")
     }
 
     fn step(&mut self, action: &[f64]) -> Result<Step<KitchenInfo>, EnvError> {

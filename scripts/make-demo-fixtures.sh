@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Regenerates tests/fixtures/demos/: small files in the exact Minari, D4RL, paper `.npz` and
+# Relay `.mjl` layouts, written with h5py and numpy (not by our own writers), from one episode
+# of our scripted expert. Needs PyPI and a release build; the tests do not (the files are
+# committed).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+venv="${FIXTURE_VENV:-${TMPDIR:-/tmp}/kitchen-sac-fixture-venv}"
+if [ ! -x "$venv/bin/python" ]; then
+  python3 -m venv "$venv"
+  "$venv/bin/pip" install -q h5py==3.16.0 numpy==2.4.6
+fi
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+# Episode 0 of a set generated with seed 0 runs on environment seed episode_seed(0, 0), the
+# seed the D4RL and .mjl readers replay their first episode with: the replays retrace it.
+cargo run --release --quiet -- demos generate --task microwave --episodes 1 --seed 0 --preset gymnasium --out "$work/expert"
+"$venv/bin/python" scripts/make_demo_fixtures.py "$work/expert/data/main_data.hdf5" tests/fixtures/demos
+echo "wrote tests/fixtures/demos"

@@ -1,0 +1,195 @@
+//! Demonstration readers against files in the exact Minari, D4RL, `.npz` and `.mjl` layouts
+//! (written with h5py / numpy by `scripts/make-demo-fixtures.sh` from one scripted microwave
+//! episode), the scripted-set cache, and the `demos` commands.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+
+use kitchen_sac::demos::minari::{self, Selection};
+use kitchen_sac::demos::source::{Cache, CacheOutcome, DemoSource};
+use kitchen_sac::demos::{d4rl, generate, mjl, npz, DemonstrationSet};
+use kitchen_sac::env::kitchen::{KitchenConfig, KitchenModel, ObservationLayout, Preset, Task};
+
+const BIN: &str = env!("CARGO_BIN_EXE_kitchen-sac");
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/demos").join(name)
+}
+
+/// The scripted episode the fixtures were made from (gymnasium preset, seed episode_seed(0, 0)).
+fn expert_actions() -> Vec<f64> {
+    std::fs::read_to_string(fixture("expert_actions.csv"))
+        .unwrap()
+        .lines()
+        .flat_map(|line| line.split(',').map(|v| v.parse::<f64>().unwrap()).collect::<Vec<_>>())
+        .collect()
+}
+
+fn gymnasium_kitchen() -> (Arc<KitchenModel>, KitchenConfig) {
+    let config = KitchenConfig::preset(Preset::Gymnasium, vec![Task::Microwave]);
+    (Arc::new(KitchenModel::load_default(config.gravity).expect("model files (run scripts/setup.sh)")), config)
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("kitchen-sac-demos-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn minari_kitchen_layout_selects_the_task_and_cuts_at_completion() {
+    let set = minari::read(&fixture("minari"), Task::Microwave, Selection::UntilTaskCompleted).unwrap();
+    let expert = expert_actions();
+    assert_eq!(set.episodes().len(), 1, "episode 1 never opens the microwave and is dropped");
+    let episode = &set.episodes()[0];
+    assert_eq!(episode.len() * 9, expert.len(), "cut at the completing step, before the 3 extra steps");
+    assert_eq!(episode.actions, expert);
+    assert_eq!(*episode.rewards.last().unwrap(), 1.0);
+    assert_eq!(episode.rewards.iter().sum::<f64>(), 1.0);
+    assert!(*episode.terminations.last().unwrap() && !episode.truncations.iter().any(|&t| t));
+    assert_eq!(episode.seed, Some(100));
+    assert_eq!(set.width(), 61);
+    let provenance = set.provenance();
+    assert_eq!((provenance.source.as_str(), provenance.synthetic), ("minari", false));
+    assert_eq!(provenance.generator, "D4RL/kitchen/fixture-v2");
+    assert!(provenance.notes[0].contains("1 of 2 episodes never complete microwave"), "{:?}", provenance.notes);
+
+    // The desired goal columns are the microwave's goal.
+    let t = &set.transitions(ObservationLayout::GoalConditioned).next().unwrap();
+    assert_eq!(t.observation[60], -0.75);
+
+    let err = minari::read(&fixture("minari"), Task::TopBurner, Selection::UntilTaskCompleted).unwrap_err().to_string();
+    assert!(err.contains("minari/data/main_data.hdf5") && err.contains("`episode_0/observations/achieved_goal/top burner`"), "{err}");
+    assert!(err.contains("kettle, light switch, microwave, slide cabinet"), "lists the tasks it has: {err}");
+}
+
+#[test]
+fn d4rl_file_is_replayed_into_our_layout() {
+    let (kitchen, config) = gymnasium_kitchen();
+    let set = d4rl::read(&fixture("d4rl_kitchen.hdf5"), &kitchen, &config, Task::Microwave, 0).unwrap();
+    assert_eq!(set.episodes().len(), 1, "the 4-step timed-out episode does not open the microwave");
+    let episode = &set.episodes()[0];
+    assert!(episode.is_success());
+    let expert = expert_actions();
+    // The file stores float32 actions; the replay feeds them back as stored.
+    assert!(episode.actions.len() <= expert.len());
+    for (replayed, original) in episode.actions.iter().zip(&expert) {
+        assert!((replayed - original).abs() < 1e-6, "{replayed} vs {original}");
+    }
+    // Replaying the expert's actions with its seed retraces its episode (to float32 precision).
+    let original = minari::read(&fixture("minari"), Task::Microwave, Selection::UntilTaskCompleted).unwrap();
+    let diff = episode
+        .observations
+        .iter()
+        .zip(&original.episodes()[0].observations)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(diff < 1e-3, "largest observation difference {diff}");
+    assert!(set.provenance().notes[0].starts_with("1 of 2 episodes"));
+
+    let err = d4rl::read(&fixture("d4rl_wrong_width.hdf5"), &kitchen, &config, Task::Microwave, 0).unwrap_err().to_string();
+    assert!(err.contains("d4rl_wrong_width.hdf5: `observations`: has shape [") && err.contains(", 59], expected (rows, 60)"), "{err}");
+}
+
+#[test]
+fn relay_log_controls_are_replayed() {
+    let (kitchen, config) = gymnasium_kitchen();
+    let set = mjl::read(&fixture("microwave.mjl"), &kitchen, &config, Task::Microwave, 0).unwrap();
+    let episode = &set.episodes()[0];
+    assert!(episode.is_success(), "the logged controls open the microwave");
+    let expert = expert_actions();
+    for (replayed, original) in episode.actions.iter().zip(&expert) {
+        // The converter clips to ±0.999; the log stores float32 controls.
+        assert!((replayed - original.clamp(-0.999, 0.999)).abs() < 1e-4, "{replayed} vs {original}");
+    }
+    let err = mjl::read(&fixture("truncated.mjl"), &kitchen, &config, Task::Microwave, 0).unwrap_err().to_string();
+    assert!(err.contains("truncated.mjl: `records`: truncated") && err.contains("100 complete"), "{err}");
+}
+
+#[test]
+fn paper_buffer_becomes_episodes() {
+    let set = npz::read(&fixture("human_memory_microwave.npz"), Task::Microwave).unwrap();
+    assert_eq!(set.episodes().len(), 2);
+    let (first, second) = (&set.episodes()[0], &set.episodes()[1]);
+    assert_eq!(first.actions, expert_actions());
+    assert!(*first.terminations.last().unwrap());
+    assert_eq!(second.len(), 3);
+    assert!(*second.truncations.last().unwrap() && !second.terminations.iter().any(|&t| t));
+    assert_eq!(set.stats().successes, 1);
+
+    let err = npz::read(&fixture("human_memory_microwave.npz"), Task::HingeCabinet).unwrap_err().to_string();
+    assert!(err.contains("human_memory_microwave.npz: `state`: has 61 columns, expected 63"), "{err}");
+    let err = npz::read(&fixture("human_memory_nan.npz"), Task::Microwave).unwrap_err().to_string();
+    assert!(err.contains("human_memory_nan.npz: `action`: row 2 holds NaN"), "{err}");
+}
+
+#[test]
+fn missing_and_truncated_files_are_named() {
+    let (kitchen, config) = gymnasium_kitchen();
+    let missing = fixture("no-such-file.hdf5");
+    let errors = [
+        minari::read(&missing, Task::Microwave, Selection::AsStored).unwrap_err().to_string(),
+        d4rl::read(&missing, &kitchen, &config, Task::Microwave, 0).unwrap_err().to_string(),
+        mjl::read(&missing, &kitchen, &config, Task::Microwave, 0).unwrap_err().to_string(),
+        npz::read(&missing, Task::Microwave).unwrap_err().to_string(),
+    ];
+    for err in errors {
+        assert!(err.contains("no-such-file.hdf5"), "{err}");
+    }
+    let err = d4rl::read(&fixture("truncated.hdf5"), &kitchen, &config, Task::Microwave, 0).unwrap_err().to_string();
+    assert!(err.contains("truncated.hdf5: HDF5:"), "{err}");
+}
+
+#[test]
+fn scripted_sets_are_cached_by_content() {
+    let (kitchen, config) = gymnasium_kitchen();
+    let cache = Cache::at(scratch("cache"));
+    let (first, outcome) = cache.scripted(&kitchen, &config, Task::LightSwitch, 3, 9).unwrap();
+    assert_eq!(outcome, CacheOutcome::Generated);
+    let (second, outcome) = cache.scripted(&kitchen, &config, Task::LightSwitch, 3, 9).unwrap();
+    assert_eq!(outcome, CacheOutcome::Hit);
+    assert_eq!(first, second);
+    let direct = generate::generate(&kitchen, &config, Task::LightSwitch, 3, 9).unwrap();
+    assert_eq!(direct.episodes(), first.episodes(), "the cache stores exactly what the generator makes");
+    assert!(first.provenance().synthetic && first.stats().success_rate == 1.0);
+    let other = Cache::scripted_key(&config, Task::LightSwitch, 3, 10);
+    assert_ne!(other, Cache::scripted_key(&config, Task::LightSwitch, 3, 9));
+
+    let source: DemoSource = toml_like(r#"{"source": "scripted", "episodes": 3, "seed": 9}"#);
+    let loaded = source.load(&kitchen, &config, Task::LightSwitch, &cache).unwrap();
+    assert_eq!(loaded.content_hash(), first.content_hash());
+    assert!(DemoSource::Scripted { episodes: 0, seed: 0 }.validate("demos").unwrap_err().contains("`demos.episodes` = 0"));
+    let missing = DemoSource::Minari { path: fixture("nowhere") };
+    assert!(missing.validate("demos").unwrap_err().contains("`demos.path`"));
+}
+
+fn toml_like(json: &str) -> DemoSource {
+    serde_json::from_str(json).unwrap()
+}
+
+#[test]
+fn demos_generate_and_inspect_commands() {
+    let dir = scratch("cli");
+    let out = dir.join("slide");
+    let status = Command::new(BIN)
+        .args(["demos", "generate", "--task", "slide-cabinet", "--episodes", "2", "--seed", "4", "--preset", "gymnasium", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    let inspect = Command::new(BIN).args(["demos", "inspect"]).arg(&out).output().unwrap();
+    let text = String::from_utf8_lossy(&inspect.stdout);
+    assert!(inspect.status.success(), "{}", String::from_utf8_lossy(&inspect.stderr));
+    assert!(text.contains("task:          slide cabinet"), "{text}");
+    assert!(text.contains("SYNTHETIC") && text.contains("episodes:      2") && text.contains("success rate:  100.0 % (2 of 2)"), "{text}");
+    let set = minari::read(&out, Task::SlideCabinet, Selection::AsStored).unwrap();
+    assert_eq!(set.width(), DemonstrationSet::observation_width(Task::SlideCabinet));
+
+    let bad = Command::new(BIN).args(["demos", "inspect", "--format", "paper-npz"]).arg(fixture("human_memory_nan.npz")).output().unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("give --task"), "{}", String::from_utf8_lossy(&bad.stderr));
+}
