@@ -78,7 +78,7 @@ fn fill_hdf5(set: &DemonstrationSet, path: &Path, metadata: &serde_json::Value) 
     for key in ["total_episodes", "total_steps"] {
         h5.new_attr::<i64>().shape(()).create(key)?.write_scalar(&metadata[key].as_i64().unwrap_or(0))?;
     }
-    for key in ["dataset_id", "data_format", "env_spec", "author", "description"] {
+    for key in ["dataset_id", "data_format", "env_spec", "observation_space", "action_space", "description"] {
         if let Some(text) = metadata[key].as_str() {
             write_string_attr(&h5, key, text)?;
         }
@@ -118,19 +118,32 @@ fn task_goal_size(task: Task) -> usize {
     task.goal().len()
 }
 
-/// Minari's `metadata.json` for a set, spaces serialised as Minari does.
+/// Minari's `metadata.json` for a set. Spaces are JSON strings in Minari's own serialisation,
+/// unbounded boxes with `-Infinity` / `Infinity` (which Python's `json` reads) as Gymnasium has them.
 pub fn metadata(set: &DemonstrationSet, dataset_id: &str) -> serde_json::Value {
     let provenance = set.provenance();
     let task = set.task().name();
     let goal = task_goal_size(set.task());
-    let boxed = |n: usize, low: f64, high: f64| {
-        serde_json::json!({"type": "Box", "dtype": "float64", "shape": [n], "low": vec![low; n], "high": vec![high; n]})
+    let unbounded = |n: usize| {
+        let fill = |v: &str| vec![v; n].join(", ");
+        format!(r#"{{"type": "Box", "dtype": "float64", "shape": [{n}], "low": [{}], "high": [{}]}}"#, fill("-Infinity"), fill("Infinity"))
     };
-    let goal_space = |n| serde_json::json!({"type": "Dict", "subspaces": {task: boxed(n, f64::MIN, f64::MAX)}});
+    let goal_space = format!(r#"{{"type": "Dict", "subspaces": {{{}: {}}}}}"#, serde_json::Value::from(task), unbounded(goal));
+    let observation_space = format!(
+        r#"{{"type": "Dict", "subspaces": {{"achieved_goal": {goal_space}, "desired_goal": {goal_space}, "observation": {}}}}}"#,
+        unbounded(BASE_OBSERVATION)
+    );
+    let action_space = serde_json::json!({"type": "Box", "dtype": "float64", "shape": [ROBOT_DOFS], "low": vec![-1.0; ROBOT_DOFS], "high": vec![1.0; ROBOT_DOFS]});
     let env_spec = serde_json::json!({
         "id": "FrankaKitchen-v1",
         "entry_point": "gymnasium_robotics.envs.franka_kitchen:KitchenEnv",
+        "reward_threshold": null,
+        "nondeterministic": false,
+        "max_episode_steps": null,
+        "disable_env_checker": false,
         "kwargs": {"tasks_to_complete": [task]},
+        "additional_wrappers": [],
+        "vector_entry_point": null,
     });
     let description = if provenance.synthetic {
         format!(
@@ -146,14 +159,11 @@ pub fn metadata(set: &DemonstrationSet, dataset_id: &str) -> serde_json::Value {
         "total_episodes": set.episodes().len(),
         "total_steps": set.total_steps(),
         "data_format": "hdf5",
-        "observation_space": {"type": "Dict", "subspaces": {
-            "observation": boxed(BASE_OBSERVATION, f64::MIN, f64::MAX),
-            "achieved_goal": goal_space(goal),
-            "desired_goal": goal_space(goal),
-        }},
-        "action_space": {"type": "Box", "dtype": "float32", "shape": [ROBOT_DOFS], "low": vec![-1.0; ROBOT_DOFS], "high": vec![1.0; ROBOT_DOFS]},
+        "observation_space": observation_space,
+        "action_space": action_space.to_string(),
         "env_spec": env_spec.to_string(),
-        "author": "kitchen-sac",
+        "minari_version": "0.5.4",
+        "author": ["kitchen-sac"],
         "description": description,
         "synthetic": provenance.synthetic,
         "kitchen_sac_provenance": provenance,
