@@ -23,6 +23,25 @@ fn main() {
 
     #[cfg(feature = "regenerate-bindings")]
     regenerate_bindings();
+
+    embed_git_commit();
+}
+
+/// The commit the binary is built from, for run manifests (`unknown` outside a git checkout).
+fn embed_git_commit() {
+    println!("cargo:rerun-if-changed=.git/HEAD");
+    println!("cargo:rerun-if-changed=.git/index");
+    let output = std::process::Command::new("git").args(["rev-parse", "HEAD"]).output();
+    let commit = match output {
+        Ok(out) if out.status.success() => String::from_utf8_lossy(&out.stdout).trim().to_string(),
+        _ => "unknown".to_string(),
+    };
+    let dirty = std::process::Command::new("git")
+        .args(["status", "--porcelain", "--untracked-files=no"])
+        .output()
+        .map(|out| out.status.success() && !out.stdout.is_empty())
+        .unwrap_or(false);
+    println!("cargo:rustc-env=KITCHEN_SAC_GIT_COMMIT={commit}{}", if dirty { "-dirty" } else { "" });
 }
 
 #[cfg(feature = "regenerate-bindings")]

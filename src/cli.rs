@@ -21,6 +21,41 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run an experiment's grid of runs (methods × tasks × seeds) in parallel.
+    Sweep {
+        /// Experiment file (TOML), e.g. experiments/all.toml.
+        config: PathBuf,
+        /// Runs at a time (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Run only shard I of N of the grid (e.g. 0/4), into the same layout.
+        #[arg(long)]
+        shard: Option<String>,
+        /// Skip runs that already ended (the default).
+        #[arg(long, conflicts_with = "fresh")]
+        resume: bool,
+        /// Rerun every run, even those that ended.
+        #[arg(long)]
+        fresh: bool,
+        /// Print the grid, the demonstration sets and an estimate of the work; run nothing.
+        #[arg(long)]
+        dry_run: bool,
+        /// Folder that holds sweep folders.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+    },
+    /// Run one run of an experiment's grid, into the sweep's layout.
+    Run {
+        config: PathBuf,
+        #[arg(long)]
+        task: Task,
+        #[arg(long, value_enum)]
+        method: kitchen_sac::method::Method,
+        #[arg(long)]
+        seed: u64,
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+    },
     /// Work with the environment directly.
     Env {
         #[command(subcommand)]
@@ -217,6 +252,35 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Demos { command } => demos_command(command),
+        Command::Sweep { config, jobs, shard, resume: _, fresh, dry_run, out } => {
+            let experiment = kitchen_sac::experiment::Experiment::load(&config)?;
+            let mut options = kitchen_sac::sweep::SweepOptions::new(out);
+            if let Some(jobs) = jobs {
+                anyhow::ensure!(jobs > 0, "--jobs must be at least 1");
+                options.jobs = jobs;
+            }
+            options.shard = shard.map(|s| kitchen_sac::sweep::parse_shard(&s)).transpose().map_err(anyhow::Error::msg)?;
+            options.fresh = fresh;
+            if dry_run {
+                print!("{}", kitchen_sac::sweep::dry_run(&experiment, &options));
+                return Ok(ExitCode::SUCCESS);
+            }
+            sweep_and_report(&experiment, &options)
+        }
+        Command::Run { config, task, method, seed, out } => {
+            let mut experiment = kitchen_sac::experiment::Experiment::load(&config)?;
+            let before = experiment.runs.len();
+            experiment.runs.retain(|r| r.task == task && r.method == method && r.seed == seed);
+            anyhow::ensure!(
+                !experiment.runs.is_empty(),
+                "{}: its grid ({before} runs) has no run {task} / {method} / seed {seed}",
+                config.display()
+            );
+            let mut options = kitchen_sac::sweep::SweepOptions::new(out);
+            options.jobs = 1;
+            options.fresh = true;
+            sweep_and_report(&experiment, &options)
+        }
         Command::Bench { command: BenchCommand::Env { episodes, threads } } => {
             let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
             anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
@@ -372,4 +436,25 @@ fn format_inspection(set: &kitchen_sac::demos::DemonstrationSet) -> String {
         out += &format!("note:          {note}\n");
     }
     out
+}
+
+fn sweep_and_report(experiment: &kitchen_sac::experiment::Experiment, options: &kitchen_sac::sweep::SweepOptions) -> anyhow::Result<ExitCode> {
+    let report = kitchen_sac::sweep::run_sweep(experiment, options)?;
+    eprintln!(
+        "{}: {} runs ran, {} skipped; {} env steps in {:.1} s ({:.1} env steps/s)",
+        report.folder.display(),
+        report.ran,
+        report.skipped,
+        report.env_steps,
+        report.wall_seconds,
+        report.env_steps as f64 / report.wall_seconds.max(1e-9)
+    );
+    if report.failed.is_empty() {
+        Ok(ExitCode::SUCCESS)
+    } else {
+        for failure in &report.failed {
+            eprintln!("failed: {failure}");
+        }
+        Ok(ExitCode::FAILURE)
+    }
 }

@@ -12,6 +12,9 @@
 //! - [`schedule`]: the phases and their expert ratios; [`method`]: the three compared methods;
 //! - [`agent`]: Soft Actor-Critic on candle;
 //! - [`run`]: one training run (method × environment × seed) and its records;
+//! - [`experiment`]: experiment files (TOML), validated and expanded into a grid of runs;
+//! - [`sweep`]: the grid's runs in parallel, their files, resume and shards;
+//! - [`metrics`]: records as CSV and Parquet tables, and the sweep summary;
 //! - [`bench`]: throughput measurements.
 #![forbid(unsafe_op_in_unsafe_fn)]
 
@@ -22,8 +25,11 @@ pub mod bench;
 pub mod buffer;
 pub mod demos;
 pub mod env;
+pub mod experiment;
 pub mod method;
+pub mod metrics;
 pub mod rollout;
 pub mod run;
 pub mod schedule;
 pub mod sim;
+pub mod sweep;

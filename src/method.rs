@@ -30,6 +30,11 @@ impl Method {
         }
     }
 
+    /// Whether the method learns from demonstrations (its schedule has a non-zero ratio).
+    pub fn uses_demonstrations(self) -> bool {
+        self != Method::Sac
+    }
+
     /// The paper's schedule for this method (1400 episodes in all).
     pub fn schedule(self) -> Schedule {
         let episodes = Schedule::three_phase().total_episodes();

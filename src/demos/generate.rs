@@ -30,10 +30,15 @@ pub enum GenerateError {
     Other(#[from] anyhow::Error),
 }
 
+/// Time limit of demonstration episodes, whatever the run's own limit: a short-horizon run
+/// (a CI sweep) still learns from whole, successful demonstrations.
+pub const DEMO_MAX_STEPS: usize = 500;
+
 /// The environment options demonstrations of `task` are made with: `base`, for `task` alone,
-/// with the goal-conditioned observation (a set keeps all of it; runs cut what they need).
+/// with the goal-conditioned observation (a set keeps all of it; runs cut what they need) and
+/// [`DEMO_MAX_STEPS`] steps.
 pub fn demo_config(base: &KitchenConfig, task: Task) -> KitchenConfig {
-    KitchenConfig { tasks: vec![task], observation: ObservationLayout::GoalConditioned, ..base.clone() }
+    KitchenConfig { tasks: vec![task], observation: ObservationLayout::GoalConditioned, max_episode_steps: DEMO_MAX_STEPS, ..base.clone() }
 }
 
 /// The environment seed of candidate episode `index` of a set generated with `seed`.

@@ -1,0 +1,173 @@
+//! Metrics files: a run's records as tables, written as CSV and Parquet through polars, and the
+//! sweep summary (success rate per phase and over the last 100 episodes) computed from them.
+//!
+//! Every file is written to a temporary name and renamed, so a reader never sees half a table.
+//!
+//! Not for: running (see `crate::sweep`) or plotting (`crate::figures`).
+
+use std::path::{Path, PathBuf};
+
+use polars::prelude::*;
+use serde::Serialize;
+
+use crate::atomic_file::write_atomically_at;
+
+/// A metrics file could not be written or read; names the file.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {message}", file.display())]
+pub struct MetricsError {
+    pub file: PathBuf,
+    pub message: String,
+}
+
+impl MetricsError {
+    fn new(file: &Path, message: impl ToString) -> MetricsError {
+        MetricsError { file: file.to_path_buf(), message: message.to_string() }
+    }
+}
+
+/// A table of `records` with the fields named in `columns`, in that order (serde's names),
+/// typed from the values: booleans, integers, floats (nullable) or strings.
+pub fn records_frame<T: Serialize>(records: &[T], columns: &[&str]) -> PolarsResult<DataFrame> {
+    let rows: Vec<serde_json::Map<String, serde_json::Value>> = records
+        .iter()
+        .map(|r| match serde_json::to_value(r) {
+            Ok(serde_json::Value::Object(map)) => map,
+            _ => panic!("records serialise to objects"),
+        })
+        .collect();
+    if let Some(first) = rows.first() {
+        let mut fields: Vec<&str> = first.keys().map(String::as_str).collect();
+        let mut named = columns.to_vec();
+        fields.sort();
+        named.sort();
+        assert_eq!(fields, named, "the columns name every field of the record");
+    }
+    let names: Vec<String> = columns.iter().map(|c| c.to_string()).collect();
+    let mut series = Vec::with_capacity(names.len());
+    for name in &names {
+        let values: Vec<&serde_json::Value> = rows.iter().map(|r| &r[name.as_str()]).collect();
+        let column = match values.first() {
+            None => Column::new(name.as_str().into(), Vec::<f64>::new()),
+            Some(serde_json::Value::Bool(_)) => Column::new(name.as_str().into(), values.iter().map(|v| v.as_bool()).collect::<Vec<_>>()),
+            Some(v) if v.is_u64() || v.is_i64() => Column::new(name.as_str().into(), values.iter().map(|v| v.as_i64()).collect::<Vec<_>>()),
+            Some(serde_json::Value::Number(_)) | Some(serde_json::Value::Null) => {
+                Column::new(name.as_str().into(), values.iter().map(|v| v.as_f64()).collect::<Vec<_>>())
+            }
+            Some(_) => Column::new(name.as_str().into(), values.iter().map(|v| v.as_str().map(String::from).unwrap_or_else(|| v.to_string())).collect::<Vec<_>>()),
+        };
+        series.push(column);
+    }
+    DataFrame::new(rows.len(), series)
+}
+
+/// Writes `frame` as `dir/stem.csv` and `dir/stem.parquet`.
+pub fn write_table(frame: &mut DataFrame, dir: &Path, stem: &str) -> Result<(), MetricsError> {
+    let csv = dir.join(format!("{stem}.csv"));
+    write_atomically_at(&csv, |temporary| {
+        let mut file = std::fs::File::create(temporary)?;
+        CsvWriter::new(&mut file).include_header(true).finish(frame).map_err(std::io::Error::other)
+    })
+    .map_err(|e| MetricsError::new(&csv, e))?;
+    let parquet = dir.join(format!("{stem}.parquet"));
+    write_atomically_at(&parquet, |temporary| {
+        let file = std::fs::File::create(temporary)?;
+        ParquetWriter::new(file).finish(frame).map(|_| ()).map_err(std::io::Error::other)
+    })
+    .map_err(|e| MetricsError::new(&parquet, e))
+}
+
+/// Reads a Parquet table.
+pub fn read_parquet(path: &Path) -> Result<DataFrame, MetricsError> {
+    let file = std::fs::File::open(path).map_err(|e| MetricsError::new(path, e))?;
+    ParquetReader::new(file).finish().map_err(|e| MetricsError::new(path, e))
+}
+
+/// The success rates of one run, from its episode table.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunSummary {
+    pub episodes: usize,
+    /// Success rate of each phase's episodes (`None` for a phase the run did not reach).
+    pub phase_success: Vec<Option<f64>>,
+    /// Success rate over the last 100 episodes (or all, if fewer).
+    pub last_100_success: Option<f64>,
+    pub env_steps: usize,
+    pub mean_return: Option<f64>,
+}
+
+/// Summarises an episode table with columns `phase` and `success`, for a schedule of `phases`.
+pub fn summarise_episodes(frame: &DataFrame, phases: usize) -> PolarsResult<RunSummary> {
+    if frame.height() == 0 {
+        // A run that failed before its first episode: its empty table has untyped columns.
+        return Ok(RunSummary { episodes: 0, phase_success: vec![None; phases], last_100_success: None, env_steps: 0, mean_return: None });
+    }
+    let phase: Vec<i64> = frame.column("phase")?.i64()?.into_no_null_iter().collect();
+    let success: Vec<bool> = frame.column("success")?.bool()?.iter().map(|s| s.unwrap_or(false)).collect();
+    let env_steps = match frame.column("env_steps")?.i64()?.into_no_null_iter().last() {
+        Some(steps) => steps as usize,
+        None => 0,
+    };
+    let rate = |values: &[bool]| (!values.is_empty()).then(|| values.iter().filter(|&&s| s).count() as f64 / values.len() as f64);
+    let phase_success = (0..phases)
+        .map(|p| {
+            let in_phase: Vec<bool> = phase.iter().zip(&success).filter(|(q, _)| **q == p as i64).map(|(_, s)| *s).collect();
+            rate(&in_phase)
+        })
+        .collect();
+    let last = &success[success.len().saturating_sub(100)..];
+    let returns: Vec<f64> = frame.column("episode_return")?.f64()?.into_no_null_iter().collect();
+    let mean_return = (!returns.is_empty()).then(|| returns.iter().sum::<f64>() / returns.len() as f64);
+    Ok(RunSummary { episodes: success.len(), phase_success, last_100_success: rate(last), env_steps, mean_return })
+}
+
+/// The last row's `critic_1_loss` and `actor_loss` of an update table, if it has rows.
+pub fn last_losses(frame: &DataFrame) -> PolarsResult<Option<(f64, f64)>> {
+    if frame.height() == 0 {
+        return Ok(None);
+    }
+    let last = |name: &str| -> PolarsResult<f64> { Ok(frame.column(name)?.f64()?.get(frame.height() - 1).unwrap_or(f64::NAN)) };
+    Ok(Some((last("critic_1_loss")?, last("actor_loss")?)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Serialize)]
+    struct Row {
+        episode: usize,
+        phase: usize,
+        success: bool,
+        env_steps: usize,
+        episode_return: f64,
+    }
+
+    #[test]
+    fn tables_round_trip_and_summaries_count() {
+        let rows: Vec<Row> = (0..150)
+            .map(|i| Row { episode: i, phase: usize::from(i >= 20), success: i % 4 == 0 || i >= 140, env_steps: 10 * (i + 1), episode_return: i as f64 / 3.0 })
+            .collect();
+        let mut frame = records_frame(&rows, &["episode", "phase", "success", "env_steps", "episode_return"]).unwrap();
+        let dir = std::env::temp_dir().join(format!("kitchen-sac-metrics-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        write_table(&mut frame, &dir, "episodes").unwrap();
+        let back = read_parquet(&dir.join("episodes.parquet")).unwrap();
+        assert!(back.equals(&frame));
+        let csv = std::fs::read_to_string(dir.join("episodes.csv")).unwrap();
+        assert!(csv.starts_with("episode,phase,success,env_steps,episode_return\n0,0,true,10,0.0\n"), "{}", &csv[..60]);
+
+        let summary = summarise_episodes(&back, 3).unwrap();
+        assert_eq!(summary.episodes, 150);
+        assert_eq!(summary.phase_success[0], Some(5.0 / 20.0));
+        // Phase 1: episodes 20..150; multiples of 4 in 20..140 (30 of them) plus 140..150 (10).
+        assert_eq!(summary.phase_success[1], Some(40.0 / 130.0));
+        assert_eq!(summary.phase_success[2], None);
+        // Last 100 (50..150): multiples of 4 in 50..140 (52, …, 136: 22) plus 10.
+        assert_eq!(summary.last_100_success, Some(32.0 / 100.0));
+        assert_eq!(summary.env_steps, 1500);
+
+        assert!((summary.mean_return.unwrap() - 149.0 / 6.0).abs() < 1e-12);
+        let empty = records_frame::<Row>(&[], &["episode", "loss"]).unwrap();
+        assert_eq!(empty.width(), 2);
+    }
+}

@@ -1,0 +1,547 @@
+//! A sweep: the runs of an experiment's grid (or one shard of it), in parallel on a rayon
+//! pool, each writing its records, resolved configuration and manifest under
+//! `<out>/<sweep>/<task>/<method>/seed-<k>/`, then the summary of every run found there.
+//!
+//! - Threads: `--jobs` runs at a time (default: one per core); each run's candle matrix
+//!   multiplies get `cores / jobs` threads (at least 1), set through `RAYON_NUM_THREADS`, which
+//!   candle reads. On this 2-core machine two runs with one thread each beat one run with two
+//!   (see `bench update`: 2 threads give 1.7× one thread; two processes give 2×).
+//! - A run's `manifest.json` is written when it starts (`running`) and rewritten when it ends
+//!   (`done`, `diverged` or `failed` with the reason); every file is written atomically. A
+//!   sweep run again on the same folder skips runs whose manifest says they ended and starts the
+//!   others afresh (`--fresh` reruns everything).
+//! - A run that fails is recorded and the sweep goes on; the caller exits non-zero.
+//! - `--shard I/N` takes every N-th run of the grid from I, into the same layout, so shards on
+//!   several machines fill one folder; the summary reads whatever runs the folder holds.
+//!
+//! Not for: parsing experiment files (see `crate::experiment`) or plotting.
+
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::atomic_file::write_atomically;
+use crate::demos::source::{Cache, DemoSource};
+use crate::demos::DemonstrationSet;
+use crate::env::kitchen::{KitchenEnv, KitchenModel, Task};
+use crate::experiment::{Experiment, RunSpec};
+use crate::metrics::{self, records_frame, summarise_episodes, write_table};
+use crate::run::{train, EpisodeRecord, EvaluationRecord, RunOutcome, Sink, UpdateRecord};
+
+pub const MANIFEST: &str = "manifest.json";
+pub const CONFIG: &str = "config.json";
+
+/// How a run ended, or that it has not.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RunStatus {
+    Running,
+    Done,
+    Diverged,
+    Failed,
+}
+
+/// What a run's folder says about where it came from and how it ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub sweep: String,
+    pub task: Task,
+    pub method: String,
+    pub seed: u64,
+    pub status: RunStatus,
+    pub reason: Option<String>,
+    pub crate_version: String,
+    pub git_commit: String,
+    pub mujoco_version: String,
+    pub model_hash: String,
+    pub demonstrations: Option<DemoProvenance>,
+    pub started: String,
+    pub ended: Option<String>,
+    pub episodes: usize,
+    pub env_steps: usize,
+    pub updates: usize,
+    pub wall_seconds: f64,
+}
+
+/// The demonstrations a run learned from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoProvenance {
+    pub source: String,
+    pub synthetic: bool,
+    pub generator: String,
+    pub episodes: usize,
+    pub transitions: usize,
+    pub content_hash: String,
+}
+
+/// How to run a sweep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepOptions {
+    pub jobs: usize,
+    /// (index, count)
+    pub shard: Option<(usize, usize)>,
+    /// Rerun runs that already ended.
+    pub fresh: bool,
+    /// The folder that holds sweep folders (`results`).
+    pub out: PathBuf,
+    /// Where generated demonstrations are cached.
+    pub cache: Cache,
+    /// Show live progress bars (a terminal) or print plain lines.
+    pub progress_bars: bool,
+}
+
+impl SweepOptions {
+    pub fn new(out: impl Into<PathBuf>) -> SweepOptions {
+        SweepOptions {
+            jobs: available_cores(),
+            shard: None,
+            fresh: false,
+            out: out.into(),
+            cache: Cache::default_location(),
+            progress_bars: std::io::stderr().is_terminal(),
+        }
+    }
+}
+
+pub fn available_cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// What a sweep did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepReport {
+    pub folder: PathBuf,
+    pub ran: usize,
+    pub skipped: usize,
+    pub failed: Vec<String>,
+    pub env_steps: usize,
+    pub wall_seconds: f64,
+}
+
+/// Parses `--shard I/N`.
+pub fn parse_shard(text: &str) -> Result<(usize, usize), String> {
+    let (i, n) = text.split_once('/').ok_or_else(|| format!("--shard {text:?}: expected I/N, e.g. 0/4"))?;
+    let (i, n): (usize, usize) = (i.trim().parse().map_err(|_| format!("--shard {text:?}: I is not a number"))?, n.trim().parse().map_err(|_| format!("--shard {text:?}: N is not a number"))?);
+    if n == 0 || i >= n {
+        return Err(format!("--shard {text:?}: expected 0 ≤ I < N"));
+    }
+    Ok((i, n))
+}
+
+/// The runs this invocation is responsible for.
+pub fn selected_runs<'a>(experiment: &'a Experiment, options: &SweepOptions) -> Vec<&'a RunSpec> {
+    match options.shard {
+        Some((index, count)) => experiment.shard(index, count),
+        None => experiment.runs.iter().collect(),
+    }
+}
+
+/// The `--dry-run` text: the grid, the demonstration sets, an estimate of the work.
+pub fn dry_run(experiment: &Experiment, options: &SweepOptions) -> String {
+    let runs = selected_runs(experiment, options);
+    let folder = options.out.join(&experiment.name);
+    let mut out = format!("sweep {:?} from {} into {}\n", experiment.name, experiment.file.display(), folder.display());
+    if let Some((i, n)) = options.shard {
+        out += &format!("shard {i}/{n}: {} of {} runs\n", runs.len(), experiment.runs.len());
+    }
+    out += &format!("{} runs, {} at a time:\n", runs.len(), options.jobs);
+    let (mut episodes, mut steps, mut updates) = (0usize, 0usize, 0usize);
+    for spec in &runs {
+        let e = spec.run.schedule.total_episodes();
+        let s = e * spec.env.max_episode_steps;
+        let u = s * spec.run.sac.updates_per_step;
+        episodes += e;
+        steps += s;
+        updates += u;
+        let state = match read_manifest(&folder.join(spec.relative_dir())) {
+            Some(m) if m.status != RunStatus::Running && !options.fresh => format!(" [{:?}: skipped]", m.status).to_lowercase(),
+            _ => String::new(),
+        };
+        out += &format!("  {:<45} {:>6} episodes, ≤ {:>8} env steps{state}\n", spec.label(), e, s);
+    }
+    let mut sets: BTreeMap<(Task, String), ()> = BTreeMap::new();
+    for spec in &runs {
+        if let Some(source) = &spec.demos {
+            sets.insert((spec.task, source.describe()), ());
+        }
+    }
+    out += "demonstration sets:\n";
+    if sets.is_empty() {
+        out += "  none\n";
+    }
+    for (task, description) in sets.keys() {
+        let cached = runs.iter().find(|s| s.task == *task && s.demos.is_some()).and_then(|s| match &s.demos {
+            Some(DemoSource::Scripted { episodes, seed }) => Some(options.cache.scripted_path(&s.env, *task, *episodes, *seed)),
+            _ => None,
+        });
+        let state = match cached {
+            Some(path) if path.exists() => format!(" (cached: {})", path.display()),
+            Some(path) => format!(" (to generate into {})", path.display()),
+            None => " (to read)".into(),
+        };
+        out += &format!("  {task}: {description}{state}\n");
+    }
+    // ~80 env steps/s per core with MuJoCo 2.2.2 here; paper-size updates ~80/s per core.
+    let hours = (steps as f64 / 80.0 + updates as f64 / 80.0) / 3600.0 / options.jobs.max(1) as f64;
+    out += &format!(
+        "work (upper bound, every episode at its time limit): {episodes} episodes, {steps} env steps, {updates} updates; \
+         about {hours:.1} h at 80 env steps/s and 80 updates/s per core\n"
+    );
+    out
+}
+
+fn read_manifest(dir: &Path) -> Option<Manifest> {
+    let text = std::fs::read_to_string(dir.join(MANIFEST)).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> std::io::Result<()> {
+    let text = serde_json::to_string_pretty(value).expect("serialises");
+    write_atomically(path, |w| std::io::Write::write_all(w, text.as_bytes()))
+}
+
+fn now() -> String {
+    chrono::Utc::now().to_rfc3339_opts(chrono::SecondsFormat::Secs, true)
+}
+
+/// The commit the binary was built from (`KITCHEN_SAC_GIT_COMMIT` at build time).
+fn git_commit() -> String {
+    option_env!("KITCHEN_SAC_GIT_COMMIT").unwrap_or("unknown").to_string()
+}
+
+/// SHA-256 over the model folder's files (names and contents, in name order).
+pub fn model_hash(dir: &Path) -> String {
+    fn collect(dir: &Path, out: &mut Vec<PathBuf>) {
+        if let Ok(entries) = std::fs::read_dir(dir) {
+            for entry in entries.flatten() {
+                let path = entry.path();
+                if path.is_dir() {
+                    collect(&path, out);
+                } else if !path.file_name().is_some_and(|n| n.to_string_lossy().starts_with('.')) {
+                    out.push(path);
+                }
+            }
+        }
+    }
+    let mut files = Vec::new();
+    collect(dir, &mut files);
+    files.sort();
+    let mut hasher = Sha256::new();
+    for file in files {
+        hasher.update(file.strip_prefix(dir).unwrap_or(&file).to_string_lossy().as_bytes());
+        hasher.update(std::fs::read(&file).unwrap_or_default());
+    }
+    format!("{:x}", hasher.finalize())
+}
+
+/// Records of a run, kept until it ends, with progress.
+struct RunSink {
+    episodes: Vec<EpisodeRecord>,
+    updates: Vec<UpdateRecord>,
+    evaluations: Vec<EvaluationRecord>,
+    outcome: Option<RunOutcome>,
+    progress: Progress,
+}
+
+impl Sink for RunSink {
+    fn episode(&mut self, record: &EpisodeRecord) {
+        self.progress.episode(record);
+        self.episodes.push(record.clone());
+    }
+    fn update(&mut self, record: &UpdateRecord) {
+        self.updates.push(record.clone());
+    }
+    fn evaluation(&mut self, record: &EvaluationRecord) {
+        self.evaluations.push(record.clone());
+    }
+    fn finished(&mut self, outcome: &RunOutcome) {
+        self.outcome = Some(outcome.clone());
+    }
+}
+
+/// A run's progress: a bar on a terminal, a line per tenth of the run otherwise.
+struct Progress {
+    bar: ProgressBar,
+    overall: ProgressBar,
+    label: String,
+    total: usize,
+    plain: bool,
+}
+
+impl Progress {
+    fn episode(&mut self, record: &EpisodeRecord) {
+        self.bar.set_position(record.episode as u64 + 1);
+        self.overall.inc(1);
+        let done = record.episode + 1;
+        if self.plain && (done * 10 / self.total.max(1) != record.episode * 10 / self.total.max(1) || done == self.total) {
+            eprintln!("{}: episode {done}/{}, {} env steps, return {:.2}", self.label, self.total, record.env_steps, record.episode_return);
+        }
+    }
+}
+
+/// Runs the sweep (or its shard) and writes the summary.
+pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Result<SweepReport> {
+    let started = Instant::now();
+    let folder = options.out.join(&experiment.name);
+    std::fs::create_dir_all(&folder).map_err(|e| anyhow::anyhow!("{}: {e}", folder.display()))?;
+    let runs = selected_runs(experiment, options);
+    let (todo, skipped): (Vec<&RunSpec>, Vec<&RunSpec>) = runs.into_iter().partition(|spec| {
+        options.fresh || read_manifest(&folder.join(spec.relative_dir())).is_none_or(|m| m.status == RunStatus::Running)
+    });
+    for spec in &skipped {
+        eprintln!("{}: already ended, skipped (--fresh reruns it)", spec.label());
+    }
+
+    // One shared model per gravity; demonstration sets made or read before any run starts, so
+    // an unreadable source stops the sweep before it has spent anything.
+    let mut models: Vec<([f64; 3], Arc<KitchenModel>)> = Vec::new();
+    for spec in &todo {
+        if !models.iter().any(|(g, _)| *g == spec.env.gravity) {
+            models.push((spec.env.gravity, Arc::new(KitchenModel::load_default(spec.env.gravity)?)));
+        }
+    }
+    let model_for = |gravity: [f64; 3]| models.iter().find(|(g, _)| *g == gravity).map(|(_, m)| m.clone()).expect("loaded above");
+    let mut sets: Vec<(Task, DemoSource, Arc<DemonstrationSet>)> = Vec::new();
+    for spec in &todo {
+        if let Some(source) = &spec.demos {
+            if !sets.iter().any(|(t, s, _)| *t == spec.task && s == source) {
+                eprintln!("demonstrations for {}: {}", spec.task, source.describe());
+                let set = source.load(&model_for(spec.env.gravity), &spec.env, spec.task, &options.cache)?;
+                sets.push((spec.task, source.clone(), Arc::new(set)));
+            }
+        }
+    }
+    let model_hash = todo.first().map(|s| model_hash(model_for(s.env.gravity).model_dir())).unwrap_or_default();
+
+    let threads_per_run = (available_cores() / options.jobs.max(1)).max(1);
+    // Candle sizes its matrix-multiply parallelism from this variable on every call.
+    std::env::set_var("RAYON_NUM_THREADS", threads_per_run.to_string());
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(options.jobs.max(1)).build()?;
+
+    let bars = MultiProgress::with_draw_target(if options.progress_bars { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() });
+    let total_episodes: usize = todo.iter().map(|s| s.run.schedule.total_episodes()).sum();
+    let overall = bars.add(ProgressBar::new(total_episodes as u64));
+    overall.set_style(ProgressStyle::with_template("sweep {bar:30} {pos}/{len} episodes, {elapsed} elapsed, ETA {eta}").expect("template"));
+    let failed = Mutex::new(Vec::new());
+    let env_steps = Mutex::new(0usize);
+    pool.install(|| {
+        todo.par_iter().for_each(|spec| {
+            let dir = folder.join(spec.relative_dir());
+            let demos = spec.demos.as_ref().and_then(|source| sets.iter().find(|(t, s, _)| *t == spec.task && s == source).map(|(_, _, set)| set.clone()));
+            let bar = bars.add(ProgressBar::new(spec.run.schedule.total_episodes() as u64));
+            bar.set_style(ProgressStyle::with_template("{prefix:40} {bar:30} {pos}/{len} episodes {elapsed}").expect("template"));
+            bar.set_prefix(spec.label());
+            let progress = Progress { bar: bar.clone(), overall: overall.clone(), label: spec.label(), total: spec.run.schedule.total_episodes(), plain: !options.progress_bars };
+            let context = RunContext { sweep: &experiment.name, model: model_for(spec.env.gravity), model_hash: &model_hash };
+            match run_one(spec, &dir, demos.as_deref(), &context, progress) {
+                Ok(manifest) => {
+                    *env_steps.lock().expect("not poisoned") += manifest.env_steps;
+                    if manifest.status == RunStatus::Failed {
+                        failed.lock().expect("not poisoned").push(format!("{}: {}", spec.label(), manifest.reason.unwrap_or_default()));
+                    }
+                    if !options.progress_bars {
+                        eprintln!("{}: {:?} after {} episodes, {:.0} s", spec.label(), manifest.status, manifest.episodes, manifest.wall_seconds);
+                    }
+                }
+                Err(e) => failed.lock().expect("not poisoned").push(format!("{}: {e:#}", spec.label())),
+            }
+            bar.finish_and_clear();
+        })
+    });
+    overall.finish_and_clear();
+    let summary = write_summary(&folder)?;
+    eprint!("{}", format_summary(&summary));
+    Ok(SweepReport {
+        folder,
+        ran: todo.len(),
+        skipped: skipped.len(),
+        failed: failed.into_inner().expect("not poisoned"),
+        env_steps: env_steps.into_inner().expect("not poisoned"),
+        wall_seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+struct RunContext<'a> {
+    sweep: &'a str,
+    model: Arc<KitchenModel>,
+    model_hash: &'a str,
+}
+
+/// One run into `dir`: manifest `running`, train, tables, config, manifest with the outcome. A
+/// training error is recorded as `failed` (and returned in the manifest), not raised.
+fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context: &RunContext, progress: Progress) -> anyhow::Result<Manifest> {
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+    write_json(&dir.join(CONFIG), spec)?;
+    let started = Instant::now();
+    let mut manifest = Manifest {
+        sweep: context.sweep.to_string(),
+        task: spec.task,
+        method: spec.method.name().to_string(),
+        seed: spec.seed,
+        status: RunStatus::Running,
+        reason: None,
+        crate_version: env!("CARGO_PKG_VERSION").to_string(),
+        git_commit: git_commit(),
+        mujoco_version: crate::sim::library_version_string(),
+        model_hash: context.model_hash.to_string(),
+        demonstrations: demos.map(|set| DemoProvenance {
+            source: set.provenance().source.clone(),
+            synthetic: set.provenance().synthetic,
+            generator: set.provenance().generator.clone(),
+            episodes: set.episodes().len(),
+            transitions: set.total_steps(),
+            content_hash: set.content_hash(),
+        }),
+        started: now(),
+        ended: None,
+        episodes: 0,
+        env_steps: 0,
+        updates: 0,
+        wall_seconds: 0.0,
+    };
+    write_json(&dir.join(MANIFEST), &manifest)?;
+    let mut sink = RunSink { episodes: vec![], updates: vec![], evaluations: vec![], outcome: None, progress };
+    let result = (|| -> anyhow::Result<RunOutcome> {
+        let mut env = KitchenEnv::with_model(context.model.clone(), spec.env.clone())?;
+        let mut eval_env = KitchenEnv::with_model(context.model.clone(), spec.env.clone())?;
+        let transitions: Vec<_> = demos.map(|set| set.transitions(spec.env.observation).collect()).unwrap_or_default();
+        Ok(train(&mut env, &mut eval_env, &transitions, &spec.run, &mut sink)?)
+    })();
+    write_records(dir, &sink)?;
+    manifest.episodes = sink.episodes.len();
+    manifest.env_steps = sink.episodes.last().map_or(0, |e| e.env_steps);
+    manifest.updates = sink.updates.len();
+    manifest.wall_seconds = started.elapsed().as_secs_f64();
+    manifest.ended = Some(now());
+    match result {
+        Ok(RunOutcome::Done { .. }) => manifest.status = RunStatus::Done,
+        Ok(RunOutcome::Diverged { episode, update }) => {
+            manifest.status = RunStatus::Diverged;
+            manifest.reason = Some(format!("a non-finite value at update {update} (episode {episode})"));
+        }
+        Err(e) => {
+            manifest.status = RunStatus::Failed;
+            manifest.reason = Some(format!("{e:#}"));
+        }
+    }
+    write_json(&dir.join(MANIFEST), &manifest)?;
+    Ok(manifest)
+}
+
+const EPISODE_COLUMNS: [&str; 9] = ["episode", "episode_return", "success", "length", "phase", "expert_ratio", "env_steps", "updates", "wall_seconds"];
+const UPDATE_COLUMNS: [&str; 9] = ["update", "episode", "env_steps", "critic_1_loss", "critic_2_loss", "actor_loss", "alpha", "entropy", "mean_q"];
+const EVALUATION_COLUMNS: [&str; 5] = ["after_episode", "env_steps", "episodes", "mean_return", "success_rate"];
+
+fn write_records(dir: &Path, sink: &RunSink) -> anyhow::Result<()> {
+    write_table(&mut records_frame(&sink.episodes, &EPISODE_COLUMNS)?, dir, "episodes")?;
+    write_table(&mut records_frame(&sink.updates, &UPDATE_COLUMNS)?, dir, "updates")?;
+    write_table(&mut records_frame(&sink.evaluations, &EVALUATION_COLUMNS)?, dir, "evaluations")?;
+    Ok(())
+}
+
+/// One row of the sweep summary.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SummaryRow {
+    pub task: String,
+    pub method: String,
+    pub seed: u64,
+    pub status: String,
+    pub episodes: usize,
+    pub env_steps: usize,
+    pub phase_1: Option<f64>,
+    pub phase_2: Option<f64>,
+    pub phase_3: Option<f64>,
+    pub last_100: Option<f64>,
+    /// Mean episode return over the run: a finer regression signal than success.
+    pub mean_return: Option<f64>,
+    /// The last update's losses (none before the first update).
+    pub final_critic_1_loss: Option<f64>,
+    pub final_actor_loss: Option<f64>,
+}
+
+/// Reads every run folder under `folder` (any shard's), writes `summary.csv` / `.parquet`.
+pub fn write_summary(folder: &Path) -> anyhow::Result<Vec<SummaryRow>> {
+    let mut rows = Vec::new();
+    for manifest_path in find_manifests(folder) {
+        let dir = manifest_path.parent().expect("a file in a folder");
+        let Some(manifest) = read_manifest(dir) else { continue };
+        let spec: RunSpec = serde_json::from_str(&std::fs::read_to_string(dir.join(CONFIG))?).map_err(|e| anyhow::anyhow!("{}: {e}", dir.join(CONFIG).display()))?;
+        let episodes_file = dir.join("episodes.parquet");
+        let summary = if episodes_file.exists() {
+            Some(summarise_episodes(&metrics::read_parquet(&episodes_file)?, spec.run.schedule.phases.len())?)
+        } else {
+            None
+        };
+        let phase = |p: usize| summary.as_ref().and_then(|s| s.phase_success.get(p).copied().flatten());
+        let updates_file = dir.join("updates.parquet");
+        let last_losses = if updates_file.exists() { metrics::last_losses(&metrics::read_parquet(&updates_file)?)? } else { None };
+        rows.push(SummaryRow {
+            task: manifest.task.name().to_string(),
+            method: manifest.method.clone(),
+            seed: manifest.seed,
+            status: serde_json::to_value(manifest.status)?.as_str().unwrap_or("?").to_string(),
+            episodes: summary.as_ref().map_or(0, |s| s.episodes),
+            env_steps: summary.as_ref().map_or(0, |s| s.env_steps),
+            phase_1: phase(0),
+            phase_2: phase(1),
+            phase_3: phase(2),
+            last_100: summary.as_ref().and_then(|s| s.last_100_success),
+            mean_return: summary.as_ref().and_then(|s| s.mean_return),
+            final_critic_1_loss: last_losses.map(|(critic, _)| critic),
+            final_actor_loss: last_losses.map(|(_, actor)| actor),
+        });
+    }
+    rows.sort_by(|a, b| (&a.task, &a.method, a.seed).cmp(&(&b.task, &b.method, b.seed)));
+    let columns = [
+        "task", "method", "seed", "status", "episodes", "env_steps", "phase_1", "phase_2", "phase_3", "last_100", "mean_return", "final_critic_1_loss",
+        "final_actor_loss",
+    ];
+    write_table(&mut records_frame(&rows, &columns)?, folder, "summary")?;
+    Ok(rows)
+}
+
+fn find_manifests(folder: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![folder.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
+        for entry in entries.flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.file_name().is_some_and(|n| n == MANIFEST) {
+                out.push(path);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+pub fn format_summary(rows: &[SummaryRow]) -> String {
+    let cell = |v: Option<f64>| v.map_or("    -".to_string(), |v| format!("{v:5.2}"));
+    let mut out = String::from("task            method        seed  status    episodes  phase 1  phase 2  phase 3  last 100\n");
+    for r in rows {
+        out += &format!(
+            "{:<15} {:<12} {:>5}  {:<8} {:>9}    {}    {}    {}     {}\n",
+            r.task,
+            r.method,
+            r.seed,
+            r.status,
+            r.episodes,
+            cell(r.phase_1),
+            cell(r.phase_2),
+            cell(r.phase_3),
+            cell(r.last_100)
+        );
+    }
+    out
+}

@@ -1,0 +1,65 @@
+//! CI's regression check: `sweep experiments/ci.toml` must reproduce the committed summary
+//! `experiments/ci-reference.csv`.
+//!
+//! Runs are deterministic (same binary, same CPU kind: bit-identical records), so text and
+//! integer columns must be equal and success rates exactly equal; float columns (mean return,
+//! final losses) are compared with a relative tolerance of 1e-6, because a CPU with other vector
+//! units picks other matrix-multiply kernels, whose rounding differs. A change that alters
+//! learning moves these numbers far more than that. After an intended change, regenerate the
+//! reference with `KITCHEN_SAC_UPDATE_CI_REFERENCE=1 cargo test --release --test ci_regression`.
+
+use std::path::Path;
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_kitchen-sac");
+const FLOAT_COLUMNS: [&str; 3] = ["mean_return", "final_critic_1_loss", "final_actor_loss"];
+const RELATIVE_TOLERANCE: f64 = 1e-6;
+
+fn table(text: &str) -> (Vec<String>, Vec<Vec<String>>) {
+    let mut lines = text.lines();
+    let header: Vec<String> = lines.next().unwrap_or_default().split(',').map(String::from).collect();
+    (header, lines.map(|l| l.split(',').map(String::from).collect()).collect())
+}
+
+#[test]
+fn ci_sweep_reproduces_the_reference_summary() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = std::env::temp_dir().join(format!("kitchen-sac-ci-sweep-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let status = Command::new(BIN)
+        .args(["sweep", "experiments/ci.toml", "--fresh", "--out"])
+        .arg(&out)
+        .env("KITCHEN_SAC_CACHE", out.join("cache"))
+        .current_dir(root)
+        .status()
+        .unwrap();
+    assert!(status.success(), "the CI sweep failed");
+    let produced = std::fs::read_to_string(out.join("ci/summary.csv")).unwrap();
+    let reference_path = root.join("experiments/ci-reference.csv");
+    if std::env::var_os("KITCHEN_SAC_UPDATE_CI_REFERENCE").is_some() {
+        std::fs::write(&reference_path, &produced).unwrap();
+        eprintln!("rewrote {}", reference_path.display());
+        return;
+    }
+    let reference = std::fs::read_to_string(&reference_path).expect("experiments/ci-reference.csv (see this file's docs)");
+    let (header, rows) = table(&produced);
+    let (reference_header, reference_rows) = table(&reference);
+    assert_eq!(header, reference_header, "summary columns changed");
+    assert_eq!(rows.len(), reference_rows.len(), "number of runs changed");
+    let mut differences = Vec::new();
+    for (row, expected) in rows.iter().zip(&reference_rows) {
+        for (i, column) in header.iter().enumerate() {
+            let (got, want) = (&row[i], &expected[i]);
+            let equal = if FLOAT_COLUMNS.contains(&column.as_str()) && !got.is_empty() && !want.is_empty() {
+                let (g, w): (f64, f64) = (got.parse().unwrap(), want.parse().unwrap());
+                (g - w).abs() <= RELATIVE_TOLERANCE * w.abs().max(1e-12)
+            } else {
+                got == want
+            };
+            if !equal {
+                differences.push(format!("{} / {} / seed {}: {column} = {got}, reference {want}", row[0], row[1], row[2]));
+            }
+        }
+    }
+    assert!(differences.is_empty(), "the CI sweep's summary differs from experiments/ci-reference.csv:\n{}", differences.join("\n"));
+}

@@ -1,0 +1,189 @@
+//! The sweep command end to end: configuration errors, shards, a killed and resumed sweep,
+//! failures that stay local, and the output layout.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_kitchen-sac");
+
+/// A tiny kitchen sweep: 2 tasks × 2 methods × 2 seeds of 2 short episodes.
+const TINY: &str = r#"
+name = "tiny"
+preset = "paper"
+tasks = ["microwave", "slide cabinet"]
+seeds = [0, 1]
+[env]
+max_episode_steps = 15
+[sac]
+hidden = [8, 8]
+batch_size = 8
+buffer_capacity = 5000
+updates_per_step = 1
+warmup_transitions = 20
+[demos]
+source = "scripted"
+episodes = 2
+[methods.sac]
+phases = [{ episodes = 2, expert_ratio = 0.0 }]
+[methods.three-phase]
+phases = [{ episodes = 1, expert_ratio = 0.5 }, { episodes = 1, expert_ratio = 0.0 }]
+"#;
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("kitchen-sac-sweep-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Writes the experiment and returns a command for `sweep` on it, with a private cache.
+fn sweep_command(dir: &Path, config: &str, args: &[&str]) -> Command {
+    let file = dir.join("experiment.toml");
+    std::fs::write(&file, config).unwrap();
+    let mut command = Command::new(BIN);
+    command.arg("sweep").arg(&file).args(args).env("KITCHEN_SAC_CACHE", dir.join("cache"));
+    command
+}
+
+fn run_ok(mut command: Command) -> String {
+    let out = command.output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{stderr}");
+    stderr
+}
+
+/// Every run folder's records (CSV, wall-clock columns removed), keyed by its relative path.
+fn records(sweep: &Path) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    let mut stack = vec![sweep.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap().flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.extension().is_some_and(|e| e == "csv") && path.file_name().unwrap() != "summary.csv" {
+                let mut reader = csv::Reader::from_path(&path).unwrap();
+                let headers = reader.headers().unwrap().clone();
+                let keep: Vec<usize> = (0..headers.len()).filter(|&i| &headers[i] != "wall_seconds").collect();
+                let mut text = keep.iter().map(|&i| headers[i].to_string()).collect::<Vec<_>>().join(",");
+                for row in reader.records() {
+                    let row = row.unwrap();
+                    text += "\n";
+                    text += &keep.iter().map(|&i| row[i].to_string()).collect::<Vec<_>>().join(",");
+                }
+                out.push((path.strip_prefix(sweep).unwrap().display().to_string(), text));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn two_shards_make_exactly_the_unsharded_sweep() {
+    let whole = scratch("whole");
+    run_ok(sweep_command(&whole, TINY, &["--out", whole.join("results").to_str().unwrap(), "--jobs", "2"]));
+    let sharded = scratch("sharded");
+    for shard in ["0/2", "1/2"] {
+        run_ok(sweep_command(&sharded, TINY, &["--out", sharded.join("results").to_str().unwrap(), "--shard", shard]));
+    }
+    let a = records(&whole.join("results/tiny"));
+    let b = records(&sharded.join("results/tiny"));
+    assert_eq!(a.len(), 8 * 3, "8 runs × (episodes, updates, evaluations)");
+    assert_eq!(a, b);
+    for file in ["episodes.parquet", "updates.parquet", "evaluations.parquet", "config.json", "manifest.json"] {
+        assert!(whole.join("results/tiny/slide-cabinet/three-phase/seed-1").join(file).exists(), "{file}");
+    }
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(whole.join("results/tiny/microwave/three-phase/seed-0/manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["status"], "done");
+    assert_eq!(manifest["demonstrations"]["synthetic"], true);
+    assert_eq!(manifest["demonstrations"]["episodes"], 2);
+    assert!(manifest["mujoco_version"].as_str().unwrap().starts_with("2.2.2") || manifest["mujoco_version"].as_str().unwrap().starts_with('3'));
+    let summary = std::fs::read_to_string(sharded.join("results/tiny/summary.csv")).unwrap();
+    assert_eq!(summary.lines().count(), 1 + 8, "the summary covers both shards:\n{summary}");
+    assert_eq!(summary, std::fs::read_to_string(whole.join("results/tiny/summary.csv")).unwrap());
+}
+
+#[test]
+fn a_killed_sweep_resumes_to_the_same_records() {
+    let reference = scratch("uninterrupted");
+    run_ok(sweep_command(&reference, TINY, &["--out", reference.join("results").to_str().unwrap(), "--jobs", "1"]));
+
+    let dir = scratch("killed");
+    let out = dir.join("results");
+    let mut child = sweep_command(&dir, TINY, &["--out", out.to_str().unwrap(), "--jobs", "1"]).stderr(Stdio::null()).spawn().unwrap();
+    // Kill it once the first run has ended and before the last has.
+    let started = Instant::now();
+    let done = |path: &Path| std::fs::read_to_string(path).map(|t| t.contains("\"done\"")).unwrap_or(false);
+    loop {
+        let manifests: Vec<PathBuf> = ["microwave/sac/seed-0", "microwave/sac/seed-1"].iter().map(|r| out.join("tiny").join(r).join("manifest.json")).collect();
+        if manifests.iter().any(|m| done(m)) {
+            break;
+        }
+        assert!(started.elapsed() < Duration::from_secs(120), "no run finished in time");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let finished_before = ["microwave", "slide-cabinet"]
+        .iter()
+        .flat_map(|t| ["sac", "three-phase"].iter().flat_map(move |m| [0, 1].map(|s| format!("{t}/{m}/seed-{s}"))))
+        .filter(|r| done(&out.join("tiny").join(r).join("manifest.json")))
+        .count();
+    assert!(finished_before < 8, "the kill came after the sweep ended");
+
+    let log = run_ok(sweep_command(&dir, TINY, &["--out", out.to_str().unwrap(), "--jobs", "1", "--resume"]));
+    assert!(log.contains("already ended, skipped"), "{log}");
+    assert_eq!(records(&out.join("tiny")), records(&reference.join("results/tiny")));
+}
+
+#[test]
+fn configuration_errors_name_the_key_and_run_nothing() {
+    let dir = scratch("bad-config");
+    let bad = TINY.replace("{ episodes = 1, expert_ratio = 0.0 }", "{ episodes = 1, expert_ratio = -0.1 }");
+    let out = sweep_command(&dir, &bad, &["--out", dir.join("results").to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("experiment.toml: `methods.three-phase.phases[1].expert_ratio`: -0.1"), "{stderr}");
+    assert!(!dir.join("results").exists(), "nothing was written");
+
+    let unknown_task = TINY.replace("\"slide cabinet\"", "\"oven\"");
+    let out = sweep_command(&dir, &unknown_task, &[]).output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("`tasks[1]`"), "{}", String::from_utf8_lossy(&out.stderr));
+
+    let unreadable = TINY.replace("source = \"scripted\"\nepisodes = 2", "source = \"d4rl\"\npath = \"/no/such/file.hdf5\"");
+    let out = sweep_command(&dir, &unreadable, &[]).output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("`demos`") && String::from_utf8_lossy(&out.stderr).contains("/no/such/file.hdf5"));
+}
+
+#[test]
+fn a_failed_run_is_recorded_and_the_sweep_goes_on() {
+    let dir = scratch("failure");
+    // Two demonstration episodes do not fit a 50-transition buffer: the demo runs fail.
+    let config = TINY.replace("buffer_capacity = 5000", "buffer_capacity = 50");
+    let out = sweep_command(&dir, &config, &["--out", dir.join("results").to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success(), "a failed run makes the exit status non-zero");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("failed: microwave / three-phase / seed 0"), "{stderr}");
+    let failed: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("results/tiny/microwave/three-phase/seed-0/manifest.json")).unwrap()).unwrap();
+    assert_eq!(failed["status"], "failed");
+    assert!(failed["reason"].as_str().unwrap().contains("no room"), "{failed}");
+    let fine: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("results/tiny/microwave/sac/seed-0/manifest.json")).unwrap()).unwrap();
+    assert_eq!(fine["status"], "done");
+}
+
+#[test]
+fn dry_run_prints_the_grid_and_the_work() {
+    let dir = scratch("dry");
+    let out = sweep_command(&dir, TINY, &["--dry-run", "--out", dir.join("results").to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("8 runs"), "{text}");
+    assert!(text.contains("slide cabinet / three-phase / seed 1"), "{text}");
+    assert!(text.contains("slide cabinet: 2 scripted (synthetic) episodes, seed 0 (to generate into"), "{text}");
+    assert!(text.contains("work (upper bound"), "{text}");
+    assert!(!dir.join("results").exists());
+}
