@@ -76,7 +76,7 @@ fn expert_rows(size: usize, expert_ratio: f64) -> usize {
 }
 
 /// Column storage for transitions.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct Store {
     obs_size: usize,
     act_size: usize,
@@ -127,7 +127,7 @@ impl Store {
 }
 
 /// Demonstrations plus a cyclic store of the agent's transitions.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ReplayBuffer {
     expert: Store,
     agent: Store,
@@ -150,6 +150,14 @@ impl ReplayBuffer {
     }
 
     /// Bytes one stored transition takes.
+    pub fn obs_size(&self) -> usize {
+        self.expert.obs_size
+    }
+
+    pub fn act_size(&self) -> usize {
+        self.expert.act_size
+    }
+
     pub fn bytes_per_transition(obs_size: usize, act_size: usize) -> usize {
         4 * (2 * obs_size + act_size + 2)
     }

@@ -71,6 +71,8 @@ struct MethodTable {
 #[serde(deny_unknown_fields)]
 pub struct RunOptions {
     pub mixing: Mixing,
+    /// Save a checkpoint every this many episodes (0: never), so an interrupted run resumes.
+    pub checkpoint_every: usize,
     pub random_steps: usize,
     pub evaluate_every: usize,
     pub evaluation_episodes: usize,
@@ -99,6 +101,8 @@ pub struct RunSpec {
     pub run: RunConfig,
     /// `None` for methods that use no demonstrations.
     pub demos: Option<DemoSource>,
+    /// Episodes between checkpoints (0: none).
+    pub checkpoint_every: usize,
 }
 
 impl RunSpec {
@@ -158,7 +162,7 @@ impl Experiment {
         };
         let env: EnvOptions = overlay(&env_defaults, &raw.env, "env").map_err(|(k, m)| fail(&k, m))?;
         let sac: SacConfig = overlay(&SacConfig::paper(), &raw.sac, "sac").map_err(|(k, m)| fail(&k, m))?;
-        let run_defaults = RunOptions { mixing: Mixing::Split, random_steps: 0, evaluate_every: 0, evaluation_episodes: 0 };
+        let run_defaults = RunOptions { mixing: Mixing::Split, checkpoint_every: 50, random_steps: 0, evaluate_every: 0, evaluation_episodes: 0 };
         let options: RunOptions = overlay(&run_defaults, &raw.run, "run").map_err(|(k, m)| fail(&k, m))?;
         let demos: Option<DemoSource> = match &raw.demos {
             None => None,
@@ -223,7 +227,7 @@ impl Experiment {
                         seed,
                     };
                     let demos = method.uses_demonstrations().then(|| demos.clone()).flatten();
-                    runs.push(RunSpec { task, method: *method, seed, env, run, demos });
+                    runs.push(RunSpec { task, method: *method, seed, env, run, demos, checkpoint_every: options.checkpoint_every });
                 }
             }
         }

@@ -13,9 +13,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::agent::{Sac, SacConfig, UpdateInfo};
+use crate::agent::{Sac, SacConfig, SacState, UpdateInfo};
 use crate::buffer::{Mixing, ReplayBuffer, Transition};
-use crate::env::{EnvError, Environment};
+use crate::env::{EnvError, Environment, NumpyRng};
 use crate::schedule::Schedule;
 
 /// Everything a run needs besides the environment and the demonstrations.
@@ -34,7 +34,7 @@ pub struct RunConfig {
 }
 
 /// One training episode.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeRecord {
     pub episode: usize,
     pub episode_return: f64,
@@ -49,7 +49,7 @@ pub struct EpisodeRecord {
 }
 
 /// One gradient step: where it happened and what it measured.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct UpdateRecord {
     pub update: usize,
     pub episode: usize,
@@ -59,7 +59,7 @@ pub struct UpdateRecord {
 }
 
 /// One evaluation of the deterministic policy, separate from training episodes.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EvaluationRecord {
     /// Training episodes completed before this evaluation.
     pub after_episode: usize,
@@ -76,6 +76,40 @@ pub trait Sink {
     fn evaluation(&mut self, record: &EvaluationRecord);
     /// The run's last word: done, or diverged and where.
     fn finished(&mut self, outcome: &RunOutcome);
+    /// Whether to be handed a checkpoint once `episodes_done` episodes are done (never, unless
+    /// a sink asks).
+    fn wants_checkpoint(&self, _episodes_done: usize) -> bool {
+        false
+    }
+    /// A checkpoint between two episodes: with the records so far, all a run needs to go on.
+    fn checkpoint(&mut self, _checkpoint: &Checkpoint<'_>) {}
+}
+
+/// Where a run stands between two episodes, borrowed for writing (see [`TrainState`]).
+#[derive(Serialize)]
+pub struct Checkpoint<'a> {
+    pub next_episode: usize,
+    pub env_steps: usize,
+    pub updates: usize,
+    pub wall_seconds: f64,
+    pub agent: SacState,
+    pub buffer: &'a ReplayBuffer,
+    pub sampling_rng: &'a ChaCha8Rng,
+    pub env_rng: NumpyRng,
+}
+
+/// A [`Checkpoint`] read back: [`train_from`] continues from it exactly as the run would have
+/// gone on (the records equal those of a run never interrupted).
+#[derive(Debug, Clone, Deserialize)]
+pub struct TrainState {
+    pub next_episode: usize,
+    pub env_steps: usize,
+    pub updates: usize,
+    pub wall_seconds: f64,
+    pub agent: SacState,
+    pub buffer: ReplayBuffer,
+    pub sampling_rng: ChaCha8Rng,
+    pub env_rng: NumpyRng,
 }
 
 /// Keeps every record in memory (tests, small runs).
@@ -150,6 +184,19 @@ pub fn train<E: Environment>(
     config: &RunConfig,
     sink: &mut dyn Sink,
 ) -> Result<RunOutcome, RunError> {
+    train_from(env, eval_env, demonstrations, config, sink, None)
+}
+
+/// [`train`], continuing from a checkpoint when `resume` is given (its demonstrations are
+/// already in the saved buffer; `sink` must already hold the records before it).
+pub fn train_from<E: Environment>(
+    env: &mut E,
+    eval_env: &mut E,
+    demonstrations: &[Transition<'_>],
+    config: &RunConfig,
+    sink: &mut dyn Sink,
+    resume: Option<TrainState>,
+) -> Result<RunOutcome, RunError> {
     config.sac.validate().map_err(|e| RunError::Config(e.to_string()))?;
     config.schedule.validate("schedule").map_err(|e| RunError::Config(e.to_string()))?;
     if config.schedule.uses_demonstrations() && demonstrations.is_empty() {
@@ -161,15 +208,33 @@ pub fn train<E: Environment>(
     let mut agent = Sac::new(obs_size, act_size, sac.clone(), config.seed)?;
     let mut sampling_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5eed_5a3b_1e00_u64);
     let mut buffer = ReplayBuffer::new(obs_size, act_size, sac.buffer_capacity, config.mixing);
-    if config.schedule.uses_demonstrations() {
-        for t in demonstrations {
-            buffer.add_expert(t)?;
+    let (mut env_steps, mut updates, mut first_episode, mut earlier_seconds) = (0usize, 0usize, 0usize, 0.0);
+    match resume {
+        None => {
+            if config.schedule.uses_demonstrations() {
+                for t in demonstrations {
+                    buffer.add_expert(t)?;
+                }
+            }
+        }
+        Some(state) => {
+            if (state.buffer.obs_size(), state.buffer.act_size()) != (obs_size, act_size) {
+                return Err(RunError::Config(format!(
+                    "the checkpoint's buffer holds observations of {} and actions of {}; the environment has {obs_size} and {act_size}",
+                    state.buffer.obs_size(),
+                    state.buffer.act_size()
+                )));
+            }
+            agent.restore(state.agent)?;
+            buffer = state.buffer;
+            sampling_rng = state.sampling_rng;
+            env.set_random_state(state.env_rng);
+            (env_steps, updates, first_episode, earlier_seconds) = (state.env_steps, state.updates, state.next_episode, state.wall_seconds);
         }
     }
 
-    let (mut env_steps, mut updates) = (0usize, 0usize);
     let total_episodes = config.schedule.total_episodes();
-    for episode in 0..total_episodes {
+    for episode in first_episode..total_episodes {
         let phase = config.schedule.phase_of(episode).expect("episode inside the schedule");
         let expert_ratio = config.schedule.phases[phase].expert_ratio;
         // Seed the environment once; later episodes continue its random stream.
@@ -217,7 +282,7 @@ pub fn train<E: Environment>(
             expert_ratio,
             env_steps,
             updates,
-            wall_seconds: start.elapsed().as_secs_f64(),
+            wall_seconds: earlier_seconds + start.elapsed().as_secs_f64(),
         });
         if config.evaluate_every > 0 && (episode + 1) % config.evaluate_every == 0 {
             let (mean_return, success_rate) =
@@ -228,6 +293,18 @@ pub fn train<E: Environment>(
                 episodes: config.evaluation_episodes,
                 mean_return,
                 success_rate,
+            });
+        }
+        if episode + 1 < total_episodes && sink.wants_checkpoint(episode + 1) {
+            sink.checkpoint(&Checkpoint {
+                next_episode: episode + 1,
+                env_steps,
+                updates,
+                wall_seconds: earlier_seconds + start.elapsed().as_secs_f64(),
+                agent: agent.state()?,
+                buffer: &buffer,
+                sampling_rng: &sampling_rng,
+                env_rng: env.random_state(),
             });
         }
     }

@@ -7,9 +7,12 @@
 //!   candle reads. On this 2-core machine two runs with one thread each beat one run with two
 //!   (see `bench update`: 2 threads give 1.7× one thread; two processes give 2×).
 //! - A run's `manifest.json` is written when it starts (`running`) and rewritten when it ends
-//!   (`done`, `diverged` or `failed` with the reason); every file is written atomically. A
-//!   sweep run again on the same folder skips runs whose manifest says they ended and starts the
-//!   others afresh (`--fresh` reruns everything).
+//!   (`done`, `diverged` or `failed` with the reason); every file is written atomically.
+//! - Every `checkpoint_every` episodes (`[run]`, default 50) a run saves `checkpoint.bin`:
+//!   networks, optimisers, replay buffer, schedule position, every random stream, and the
+//!   records so far. A sweep run again on the same folder skips runs whose manifest says they
+//!   ended and continues the others from their checkpoint (or their start, without one); the
+//!   records then equal those of a run never interrupted. `--fresh` reruns everything.
 //! - A run that fails is recorded and the sweep goes on; the caller exits non-zero.
 //! - `--shard I/N` takes every N-th run of the grid from I, into the same layout, so shards on
 //!   several machines fill one folder; the summary reads whatever runs the folder holds.
@@ -33,10 +36,12 @@ use crate::demos::DemonstrationSet;
 use crate::env::kitchen::{KitchenEnv, KitchenModel, Task};
 use crate::experiment::{Experiment, RunSpec};
 use crate::metrics::{self, records_frame, summarise_episodes, write_table};
-use crate::run::{train, EpisodeRecord, EvaluationRecord, RunOutcome, Sink, UpdateRecord};
+use crate::agent::UpdateInfo;
+use crate::run::{train_from, Checkpoint, EpisodeRecord, EvaluationRecord, RunOutcome, Sink, TrainState, UpdateRecord};
 
 pub const MANIFEST: &str = "manifest.json";
 pub const CONFIG: &str = "config.json";
+pub const CHECKPOINT: &str = "checkpoint.bin";
 
 /// How a run ended, or that it has not.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -241,13 +246,36 @@ pub fn model_hash(dir: &Path) -> String {
     format!("{:x}", hasher.finalize())
 }
 
-/// Records of a run, kept until it ends, with progress.
+/// Records of a run, kept until it ends, with progress and checkpoints.
 struct RunSink {
     episodes: Vec<EpisodeRecord>,
     updates: Vec<UpdateRecord>,
     evaluations: Vec<EvaluationRecord>,
     outcome: Option<RunOutcome>,
     progress: Progress,
+    checkpoint_every: usize,
+    dir: PathBuf,
+}
+
+/// The records of a checkpoint (update records as plain tuples: the binary format has no use
+/// for their flattened field names).
+#[derive(Serialize, Deserialize)]
+struct SavedRecords {
+    episodes: Vec<EpisodeRecord>,
+    updates: Vec<(usize, usize, usize, UpdateInfo)>,
+    evaluations: Vec<EvaluationRecord>,
+}
+
+fn save_checkpoint(path: &Path, checkpoint: &Checkpoint<'_>, records: &SavedRecords) -> std::io::Result<()> {
+    write_atomically(path, |w| {
+        bincode::serde::encode_into_std_write((checkpoint, records), w, bincode::config::standard()).map(|_| ()).map_err(std::io::Error::other)
+    })
+}
+
+fn load_checkpoint(path: &Path) -> Result<(TrainState, SavedRecords), String> {
+    let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let mut reader = std::io::BufReader::new(file);
+    bincode::serde::decode_from_std_read(&mut reader, bincode::config::standard()).map_err(|e| e.to_string())
 }
 
 impl Sink for RunSink {
@@ -263,6 +291,20 @@ impl Sink for RunSink {
     }
     fn finished(&mut self, outcome: &RunOutcome) {
         self.outcome = Some(outcome.clone());
+    }
+    fn wants_checkpoint(&self, episodes_done: usize) -> bool {
+        self.checkpoint_every > 0 && episodes_done % self.checkpoint_every == 0
+    }
+    fn checkpoint(&mut self, checkpoint: &Checkpoint<'_>) {
+        let records = SavedRecords {
+            episodes: self.episodes.clone(),
+            updates: self.updates.iter().map(|u| (u.update, u.episode, u.env_steps, u.info)).collect(),
+            evaluations: self.evaluations.clone(),
+        };
+        // A checkpoint that cannot be written costs only a longer resume; the run goes on.
+        if let Err(e) = save_checkpoint(&self.dir.join(CHECKPOINT), checkpoint, &records) {
+            eprintln!("{}: cannot write a checkpoint: {e}", self.progress.label);
+        }
     }
 }
 
@@ -339,7 +381,7 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
             bar.set_style(ProgressStyle::with_template("{prefix:40} {bar:30} {pos}/{len} episodes {elapsed}").expect("template"));
             bar.set_prefix(spec.label());
             let progress = Progress { bar: bar.clone(), overall: overall.clone(), label: spec.label(), total: spec.run.schedule.total_episodes(), plain: !options.progress_bars };
-            let context = RunContext { sweep: &experiment.name, model: model_for(spec.env.gravity), model_hash: &model_hash };
+            let context = RunContext { resume: !options.fresh, sweep: &experiment.name, model: model_for(spec.env.gravity), model_hash: &model_hash };
             match run_one(spec, &dir, demos.as_deref(), &context, progress) {
                 Ok(manifest) => {
                     *env_steps.lock().expect("not poisoned") += manifest.env_steps;
@@ -369,6 +411,8 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
 }
 
 struct RunContext<'a> {
+    /// Continue unfinished runs from their checkpoints (not with `--fresh`).
+    resume: bool,
     sweep: &'a str,
     model: Arc<KitchenModel>,
     model_hash: &'a str,
@@ -377,9 +421,24 @@ struct RunContext<'a> {
 /// One run into `dir`: manifest `running`, train, tables, config, manifest with the outcome. A
 /// training error is recorded as `failed` (and returned in the manifest), not raised.
 fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context: &RunContext, progress: Progress) -> anyhow::Result<Manifest> {
-    let _ = std::fs::remove_dir_all(dir);
-    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-    write_json(&dir.join(CONFIG), spec)?;
+    // Resume from a checkpoint of this very configuration, if the folder has one.
+    let same_config = std::fs::read_to_string(dir.join(CONFIG)).ok().and_then(|t| serde_json::from_str::<RunSpec>(&t).ok()).is_some_and(|saved| saved == *spec);
+    let resume = if context.resume && same_config && dir.join(CHECKPOINT).exists() {
+        match load_checkpoint(&dir.join(CHECKPOINT)) {
+            Ok(saved) => Some(saved),
+            Err(e) => {
+                eprintln!("{}: unreadable checkpoint ({e}); starting the run again", spec.label());
+                None
+            }
+        }
+    } else {
+        None
+    };
+    if resume.is_none() {
+        let _ = std::fs::remove_dir_all(dir);
+        std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+        write_json(&dir.join(CONFIG), spec)?;
+    }
     let started = Instant::now();
     let mut manifest = Manifest {
         sweep: context.sweep.to_string(),
@@ -407,13 +466,33 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         updates: 0,
         wall_seconds: 0.0,
     };
+    if let (Some(previous), true) = (read_manifest(dir), resume.is_some()) {
+        manifest.started = previous.started;
+    }
     write_json(&dir.join(MANIFEST), &manifest)?;
-    let mut sink = RunSink { episodes: vec![], updates: vec![], evaluations: vec![], outcome: None, progress };
+    let mut sink = RunSink {
+        episodes: vec![],
+        updates: vec![],
+        evaluations: vec![],
+        outcome: None,
+        progress,
+        checkpoint_every: spec.checkpoint_every,
+        dir: dir.to_path_buf(),
+    };
+    let state = resume.map(|(state, records)| {
+        eprintln!("{}: resuming from its checkpoint after episode {}", spec.label(), state.next_episode);
+        sink.progress.bar.set_position(records.episodes.len() as u64);
+        sink.progress.overall.inc(records.episodes.len() as u64);
+        sink.episodes = records.episodes;
+        sink.updates = records.updates.into_iter().map(|(update, episode, env_steps, info)| UpdateRecord { update, episode, env_steps, info }).collect();
+        sink.evaluations = records.evaluations;
+        state
+    });
     let result = (|| -> anyhow::Result<RunOutcome> {
         let mut env = KitchenEnv::with_model(context.model.clone(), spec.env.clone())?;
         let mut eval_env = KitchenEnv::with_model(context.model.clone(), spec.env.clone())?;
         let transitions: Vec<_> = demos.map(|set| set.transitions(spec.env.observation).collect()).unwrap_or_default();
-        Ok(train(&mut env, &mut eval_env, &transitions, &spec.run, &mut sink)?)
+        Ok(train_from(&mut env, &mut eval_env, &transitions, &spec.run, &mut sink, state)?)
     })();
     write_records(dir, &sink)?;
     manifest.episodes = sink.episodes.len();
@@ -433,6 +512,8 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         }
     }
     write_json(&dir.join(MANIFEST), &manifest)?;
+    // An ended run needs no checkpoint: its records are complete.
+    let _ = std::fs::remove_file(dir.join(CHECKPOINT));
     Ok(manifest)
 }
 

@@ -187,3 +187,55 @@ fn dry_run_prints_the_grid_and_the_work() {
     assert!(text.contains("work (upper bound"), "{text}");
     assert!(!dir.join("results").exists());
 }
+
+/// One longer run that checkpoints every 2 episodes.
+const LONG_RUN: &str = r#"
+name = "long"
+preset = "paper"
+tasks = ["microwave"]
+seeds = [3]
+[env]
+max_episode_steps = 25
+[sac]
+hidden = [16, 16]
+batch_size = 8
+buffer_capacity = 5000
+updates_per_step = 1
+warmup_transitions = 20
+[run]
+checkpoint_every = 2
+[demos]
+source = "scripted"
+episodes = 2
+[methods.three-phase]
+phases = [{ episodes = 4, expert_ratio = 0.5 }, { episodes = 4, expert_ratio = 0.25 }, { episodes = 6, expert_ratio = 0.0 }]
+"#;
+
+#[test]
+fn a_run_killed_mid_way_continues_from_its_checkpoint() {
+    let reference = scratch("long-uninterrupted");
+    run_ok(sweep_command(&reference, LONG_RUN, &["--out", reference.join("results").to_str().unwrap()]));
+    let run_dir = |root: &Path| root.join("results/long/microwave/three-phase/seed-3");
+    assert!(!run_dir(&reference).join("checkpoint.bin").exists(), "an ended run keeps no checkpoint");
+
+    let dir = scratch("long-killed");
+    let mut child = sweep_command(&dir, LONG_RUN, &["--out", dir.join("results").to_str().unwrap()]).stderr(Stdio::null()).spawn().unwrap();
+    let started = Instant::now();
+    // Kill after the checkpoint of episode 4 or later has been written, before the run ends.
+    loop {
+        let episodes_done = std::fs::metadata(run_dir(&dir).join("checkpoint.bin")).is_ok();
+        if episodes_done && started.elapsed() > Duration::from_millis(200) {
+            break;
+        }
+        assert!(started.elapsed() < Duration::from_secs(120), "no checkpoint in time");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let manifest = std::fs::read_to_string(run_dir(&dir).join("manifest.json")).unwrap();
+    assert!(manifest.contains("\"running\""), "killed before the run ended: {manifest}");
+
+    let log = run_ok(sweep_command(&dir, LONG_RUN, &["--out", dir.join("results").to_str().unwrap()]));
+    assert!(log.contains("resuming from its checkpoint after episode"), "{log}");
+    assert_eq!(records(&dir.join("results/long")), records(&reference.join("results/long")));
+}

@@ -9,7 +9,7 @@ const EPS: f64 = 1e-8;
 
 /// One optimiser's step counter and learning rate; [`Adam::next_step`] yields the fused kernel
 /// for the next step (PyTorch's Adam, no weight decay).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Adam {
     learning_rate: f64,
     steps: u64,
@@ -39,7 +39,7 @@ impl Adam {
 }
 
 /// Adam on one scalar (the temperature's log α).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ScalarAdam {
     schedule: Adam,
     m: f64,

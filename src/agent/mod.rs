@@ -22,4 +22,4 @@ pub mod networks;
 mod sac;
 
 pub use config::{Alpha, SacConfig, SacConfigError};
-pub use sac::{Sac, UpdateInfo};
+pub use sac::{Sac, SacState, UpdateInfo};

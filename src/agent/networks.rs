@@ -51,6 +51,21 @@ impl Param {
         self.state.narrow(0, 0, self.len)?.inplace_op2(&source.state.narrow(0, 0, source.len)?, &SoftUpdate { tau: tau as f32 })
     }
 
+    /// The whole state (the value, and for a trained parameter its Adam moments), copied out.
+    pub fn state_vec(&self) -> Result<Vec<f32>> {
+        self.state.to_vec1::<f32>()
+    }
+
+    /// Replaces the state with one [`Param::state_vec`] gave for a parameter of this shape.
+    pub fn set_state_vec(&mut self, values: Vec<f32>) -> Result<()> {
+        let stored = self.state.dims1()?;
+        if values.len() != stored {
+            candle_core::bail!("a saved parameter of {} values for one of {stored}", values.len());
+        }
+        self.state = Tensor::from_vec(values, stored, self.state.device())?;
+        Ok(())
+    }
+
     /// A copy without optimiser state (target networks).
     fn frozen_copy(&self, device: &Device) -> Result<Param> {
         Param::new(self.to_vec()?, &self.dims, false, device)
@@ -138,6 +153,11 @@ pub enum Wanted {
 }
 
 impl Mlp {
+    /// Every parameter, in a fixed order (layer by layer, weight then bias).
+    pub fn params_mut(&mut self) -> Vec<&mut Param> {
+        self.layers.iter_mut().flat_map(|l| [&mut l.weight, &mut l.bias]).collect()
+    }
+
     pub fn new<R: Rng>(sizes: &[usize], rng: &mut R, device: &Device) -> Result<Mlp> {
         Ok(Mlp { layers: sizes.windows(2).map(|w| Dense::new(w[0], w[1], rng, device)).collect::<Result<_>>()? })
     }
@@ -233,6 +253,12 @@ pub struct ActorGrad {
 }
 
 impl Actor {
+    pub fn params_mut(&mut self) -> Vec<&mut Param> {
+        let mut out = self.trunk.params_mut();
+        out.extend([&mut self.mean.weight, &mut self.mean.bias, &mut self.log_std.weight, &mut self.log_std.bias]);
+        out
+    }
+
     pub fn new<R: Rng>(obs: usize, act: usize, hidden: &[usize], log_std_bounds: [f64; 2], rng: &mut R, device: &Device) -> Result<Actor> {
         let sizes: Vec<usize> = std::iter::once(obs).chain(hidden.iter().copied()).collect();
         let trunk = Mlp::new(&sizes, rng, device)?;
@@ -305,6 +331,12 @@ pub struct TwinCritic {
 }
 
 impl TwinCritic {
+    pub fn params_mut(&mut self) -> Vec<&mut Param> {
+        let mut out = self.q1.params_mut();
+        out.extend(self.q2.params_mut());
+        out
+    }
+
     pub fn new<R: Rng>(obs: usize, act: usize, hidden: &[usize], rng: &mut R, device: &Device) -> Result<TwinCritic> {
         let sizes: Vec<usize> = std::iter::once(obs + act).chain(hidden.iter().copied()).chain(std::iter::once(1)).collect();
         Ok(TwinCritic { q1: Mlp::new(&sizes, rng, device)?, q2: Mlp::new(&sizes, rng, device)? })

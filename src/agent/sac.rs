@@ -12,7 +12,7 @@ use super::{Alpha, SacConfig};
 use crate::buffer::Batch;
 
 /// What one gradient step measured; one row of the update records.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct UpdateInfo {
     pub critic_1_loss: f64,
     pub critic_2_loss: f64,
@@ -32,6 +32,18 @@ impl UpdateInfo {
             .iter()
             .all(|v| v.is_finite())
     }
+}
+
+/// Everything that changes as an agent learns, for checkpoints: every parameter's state
+/// (actor, critics, target critics), the optimisers, a learned temperature, the random stream.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SacState {
+    parameters: Vec<Vec<f32>>,
+    actor_optimiser: Adam,
+    critic_optimiser: Adam,
+    /// log α and its optimiser, when α is learned.
+    temperature: Option<(f64, ScalarAdam)>,
+    rng: ChaCha8Rng,
 }
 
 /// Temperature: a constant, or a learned log α with its optimiser and target entropy.
@@ -123,6 +135,46 @@ impl Sac {
             rng,
             device,
         })
+    }
+
+    /// The agent's learning state (see [`SacState`]).
+    pub fn state(&self) -> Result<SacState> {
+        let params = self.actor.params().into_iter().chain(self.critic.params()).chain(self.target.params());
+        Ok(SacState {
+            parameters: params.map(|p| p.state_vec()).collect::<Result<_>>()?,
+            actor_optimiser: self.actor_optimiser.clone(),
+            critic_optimiser: self.critic_optimiser.clone(),
+            temperature: match &self.temperature {
+                Temperature::Fixed(_) => None,
+                Temperature::Learned { log_alpha, optimiser, .. } => Some((*log_alpha, optimiser.clone())),
+            },
+            rng: self.rng.clone(),
+        })
+    }
+
+    /// Continues from a saved state of an agent with the same configuration and sizes.
+    pub fn restore(&mut self, state: SacState) -> Result<()> {
+        let mut params = self.actor.params_mut();
+        params.extend(self.critic.params_mut());
+        params.extend(self.target.params_mut());
+        if params.len() != state.parameters.len() {
+            candle_core::bail!("a saved agent with {} parameters for one with {}", state.parameters.len(), params.len());
+        }
+        for (param, values) in params.into_iter().zip(state.parameters) {
+            param.set_state_vec(values)?;
+        }
+        self.actor_optimiser = state.actor_optimiser;
+        self.critic_optimiser = state.critic_optimiser;
+        match (&mut self.temperature, state.temperature) {
+            (Temperature::Learned { log_alpha, optimiser, .. }, Some((saved_log_alpha, saved_optimiser))) => {
+                *log_alpha = saved_log_alpha;
+                *optimiser = saved_optimiser;
+            }
+            (Temperature::Fixed(_), None) => {}
+            _ => candle_core::bail!("a saved agent with another kind of temperature (fixed or learned α)"),
+        }
+        self.rng = state.rng;
+        Ok(())
     }
 
     pub fn config(&self) -> &SacConfig {

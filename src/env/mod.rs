@@ -44,6 +44,13 @@ pub trait Environment {
 
     /// Whether the episode so far counts as a success.
     fn is_success(&self, info: &Self::Info) -> bool;
+
+    /// The random stream, for checkpoints taken between episodes (where a reset is all the
+    /// rest of the state there is).
+    fn random_state(&self) -> NumpyRng;
+
+    /// Continues from a saved random stream.
+    fn set_random_state(&mut self, rng: NumpyRng);
 }
 
 /// What can go wrong in an environment.

@@ -82,7 +82,7 @@ mod seed_sequence {
 }
 
 /// PCG-XSL-RR 128/64, numpy's `PCG64`, seeded as numpy seeds it.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct NumpyRng {
     state: u128,
     increment: u128,

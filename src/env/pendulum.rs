@@ -54,6 +54,14 @@ fn angle_normalize(x: f64) -> f64 {
 impl Environment for Pendulum {
     type Info = ();
 
+    fn random_state(&self) -> NumpyRng {
+        self.rng.clone()
+    }
+
+    fn set_random_state(&mut self, rng: NumpyRng) {
+        self.rng = rng;
+    }
+
     fn observation_size(&self) -> usize {
         3
     }

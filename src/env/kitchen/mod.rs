@@ -220,6 +220,14 @@ impl KitchenEnv {
 impl Environment for KitchenEnv {
     type Info = KitchenInfo;
 
+    fn random_state(&self) -> NumpyRng {
+        self.rng.clone()
+    }
+
+    fn set_random_state(&mut self, rng: NumpyRng) {
+        self.rng = rng;
+    }
+
     fn observation_size(&self) -> usize {
         let plain = self.kitchen.model().nq() + self.kitchen.model().nv();
         match self.config.observation {
