@@ -4,8 +4,9 @@
 //!
 //! - Threads: `--jobs` runs at a time (default: one per core); each run's candle matrix
 //!   multiplies get `cores / jobs` threads (at least 1), set through `RAYON_NUM_THREADS`, which
-//!   candle reads. On this 2-core machine two runs with one thread each beat one run with two
-//!   (see `bench update`: 2 threads give 1.7× one thread; two processes give 2×).
+//!   candle reads. Measured on this 2-core machine (4 kitchen runs, 64×64 networks): two runs
+//!   with one thread each make 123–138 env steps/s, one run at a time with two threads 79–91;
+//!   the environment step is single-threaded, so runs side by side use the cores better.
 //! - A run's `manifest.json` is written when it starts (`running`) and rewritten when it ends
 //!   (`done`, `diverged` or `failed` with the reason); every file is written atomically.
 //! - Every `checkpoint_every` episodes (`[run]`, default 50) a run saves `checkpoint.bin`:
