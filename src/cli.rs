@@ -44,6 +44,17 @@ enum Command {
         #[arg(long, default_value = "results")]
         out: PathBuf,
     },
+    /// Draw a sweep's figures (PNG and SVG, under DIR/figures) and write DIR/REPORT.md.
+    Figures {
+        /// The sweep folder, results/<sweep>.
+        folder: PathBuf,
+        /// EMA smoothing factor of the training figures (the paper's plots: 0.3).
+        #[arg(long, default_value_t = 0.3)]
+        ema_alpha: f64,
+        /// Bootstrap resamples for confidence intervals.
+        #[arg(long, default_value_t = 2000)]
+        resamples: usize,
+    },
     /// Run one run of an experiment's grid, into the sweep's layout.
     Run {
         config: PathBuf,
@@ -252,6 +263,19 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Demos { command } => demos_command(command),
+        Command::Figures { folder, ema_alpha, resamples } => {
+            anyhow::ensure!(ema_alpha > 0.0 && ema_alpha <= 1.0, "--ema-alpha {ema_alpha}: expected a value in (0, 1]");
+            anyhow::ensure!(resamples > 0, "--resamples must be at least 1");
+            let options = kitchen_sac::figures::FigureOptions { ema_alpha, resamples, ..Default::default() };
+            let report = kitchen_sac::figures::make_figures(&folder, &options)?;
+            for file in &report.files {
+                println!("wrote {}", file.display());
+            }
+            for gap in &report.gaps {
+                eprintln!("gap: {gap}");
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Sweep { config, jobs, shard, resume: _, fresh, dry_run, out } => {
             let experiment = kitchen_sac::experiment::Experiment::load(&config)?;
             let mut options = kitchen_sac::sweep::SweepOptions::new(out);

@@ -101,7 +101,8 @@ pub struct RunSpec {
     pub run: RunConfig,
     /// `None` for methods that use no demonstrations.
     pub demos: Option<DemoSource>,
-    /// Episodes between checkpoints (0: none).
+    /// Episodes between checkpoints (0: none; absent in folders written before checkpoints).
+    #[serde(default)]
     pub checkpoint_every: usize,
 }
 

@@ -15,6 +15,8 @@
 //! - [`experiment`]: experiment files (TOML), validated and expanded into a grid of runs;
 //! - [`sweep`]: the grid's runs in parallel, their files, resume and shards;
 //! - [`metrics`]: records as CSV and Parquet tables, and the sweep summary;
+//! - [`figures`]: a sweep's figures and `REPORT.md`;
+//! - [`stats`]: smoothing, bootstrap intervals and the interquartile mean, for figures and reports;
 //! - [`bench`]: throughput measurements.
 #![forbid(unsafe_op_in_unsafe_fn)]
 
@@ -26,10 +28,12 @@ pub mod buffer;
 pub mod demos;
 pub mod env;
 pub mod experiment;
+pub mod figures;
 pub mod method;
 pub mod metrics;
 pub mod rollout;
 pub mod run;
 pub mod schedule;
 pub mod sim;
+pub mod stats;
 pub mod sweep;

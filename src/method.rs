@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::schedule::Schedule;
 
 /// A compared method.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
     /// Vanilla SAC without demonstrations: ratio 0, empty expert store.

@@ -1,0 +1,643 @@
+//! `figures`: a sweep folder's metrics files turned into the paper's figures, comparison
+//! figures and `REPORT.md`. It reads only what a sweep wrote (manifests, configs, Parquet
+//! tables, the summary), so it works on a sweep from another machine or a cluster.
+//!
+//! - Training figures, one per (method, task), four panels as the paper's Figures 3–8: reward per
+//!   episode, critic 1, critic 2 and actor loss per update, each seed smoothed with pandas' EMA
+//!   (α = 0.3 by default), the mean over seeds drawn with the range over seeds shaded, phase
+//!   boundaries marked. File names say which paper figure a plot reproduces.
+//! - Comparison figures, one per task: the success rate over the last 50 episodes against
+//!   episodes and against env steps, one line per method (mean over seeds) with a 95 % bootstrap
+//!   band across seeds.
+//! - A summary figure: final success (last 100 episodes) per method and task, interquartile mean
+//!   over seeds with 95 % stratified-bootstrap intervals (rliable's practice), and over all tasks.
+//! - `REPORT.md`: success per phase and over the last 100 episodes, mean and 95 % interval over
+//!   seeds, beside the paper's numbers, with the demonstrations' source and links to every figure.
+//!
+//! Every figure is written as PNG and SVG; text uses an embedded DejaVu Sans. A run whose files
+//! are missing is listed as a gap in the report and named on the figures it is missing from.
+//!
+//! Not for: computing the statistics (see `crate::stats`) or running anything.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::env::kitchen::Task;
+use crate::experiment::RunSpec;
+use crate::metrics::read_parquet;
+use crate::method::Method;
+use crate::stats::{bootstrap_mean_ci, ema, iqm, mean, stratified_bootstrap_iqm_ci};
+use crate::sweep::{Manifest, CONFIG, MANIFEST};
+
+type PlotResult = Result<(), Box<dyn std::error::Error>>;
+
+/// Options of the `figures` command.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FigureOptions {
+    /// EMA smoothing factor of the training figures (the paper's plots: 0.3).
+    pub ema_alpha: f64,
+    /// Bootstrap resamples for intervals.
+    pub resamples: usize,
+    /// Episodes of the trailing window of the success-rate curves.
+    pub success_window: usize,
+}
+
+impl Default for FigureOptions {
+    fn default() -> FigureOptions {
+        FigureOptions { ema_alpha: 0.3, resamples: 2000, success_window: 50 }
+    }
+}
+
+/// The paper's success rates for three-phase SAC in its code's logs (phase I, II, III, last 100
+/// episodes), copied from `shared/spec/method.md`.
+pub const PAPER_THREE_PHASE: [(Task, [f64; 4]); 4] = [
+    (Task::Microwave, [0.20, 0.90, 0.98, 0.99]),
+    (Task::TopBurner, [0.01, 0.16, 0.74, 0.99]),
+    (Task::SlideCabinet, [0.38, 0.93, 1.00, 1.00]),
+    (Task::HingeCabinet, [0.00, 0.00, 0.19, 0.83]),
+];
+
+/// The paper's other two results, in words (its Section on results, via method.md).
+pub const PAPER_BASELINES: [(Method, &str); 2] = [
+    (Method::Sac, "0 successes in 473 episodes; critic loss diverging to ~1e22 (microwave)"),
+    (Method::SacDemos, "86 % of episodes successful (microwave)"),
+];
+
+/// Which paper figure a (method, task) plot reproduces.
+pub fn paper_figure(method: Method, task: Task) -> Option<u32> {
+    match (method, task) {
+        (Method::Sac, Task::Microwave) => Some(3),
+        (Method::SacDemos, Task::Microwave) => Some(4),
+        (Method::ThreePhase, Task::Microwave) => Some(5),
+        (Method::ThreePhase, Task::TopBurner) => Some(6),
+        (Method::ThreePhase, Task::HingeCabinet) => Some(7),
+        (Method::ThreePhase, Task::SlideCabinet) => Some(8),
+        _ => None,
+    }
+}
+
+/// One run's data, as read from its folder.
+#[derive(Debug, Clone)]
+struct Run {
+    spec: RunSpec,
+    manifest: Manifest,
+    /// (episode, return, success, env_steps)
+    episodes: Vec<(usize, f64, bool, usize)>,
+    /// (update, episode, critic 1, critic 2, actor)
+    updates: Vec<(usize, usize, f64, f64, f64)>,
+    /// Files the folder lacks.
+    missing: Vec<String>,
+}
+
+/// What `figures` wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FiguresReport {
+    pub files: Vec<PathBuf>,
+    pub gaps: Vec<String>,
+}
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        for style in [FontStyle::Normal, FontStyle::Bold] {
+            plotters::style::register_font("sans-serif", style, dejavu::sans::regular()).unwrap_or_else(|_| panic!("the embedded DejaVu Sans is a valid font"));
+        }
+    });
+}
+
+fn read_runs(folder: &Path) -> anyhow::Result<(Vec<Run>, Vec<String>)> {
+    anyhow::ensure!(folder.is_dir(), "{}: no such folder (expected a sweep folder, results/<sweep>)", folder.display());
+    let mut manifests = Vec::new();
+    let mut stack = vec![folder.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir)?.flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.file_name().is_some_and(|n| n == MANIFEST) {
+                manifests.push(path);
+            }
+        }
+    }
+    manifests.sort();
+    anyhow::ensure!(
+        !manifests.is_empty(),
+        "{}: not a sweep folder: no run folders with a {MANIFEST} below it (expected results/<sweep>/<task>/<method>/seed-<k>/)",
+        folder.display()
+    );
+    let (mut runs, mut gaps) = (Vec::new(), Vec::new());
+    for path in manifests {
+        let dir = path.parent().expect("a file in a folder");
+        let relative = dir.strip_prefix(folder).unwrap_or(dir).display().to_string();
+        let manifest: Manifest = match std::fs::read_to_string(&path).map_err(|e| e.to_string()).and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string())) {
+            Ok(m) => m,
+            Err(e) => {
+                gaps.push(format!("{relative}: unreadable {MANIFEST} ({e})"));
+                continue;
+            }
+        };
+        let spec: RunSpec = match std::fs::read_to_string(dir.join(CONFIG)).map_err(|e| e.to_string()).and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string())) {
+            Ok(s) => s,
+            Err(e) => {
+                gaps.push(format!("{relative}: missing or unreadable {CONFIG} ({e})"));
+                continue;
+            }
+        };
+        let mut run = Run { spec, manifest, episodes: vec![], updates: vec![], missing: vec![] };
+        match read_parquet(&dir.join("episodes.parquet")) {
+            Ok(frame) => {
+                let episode = frame.column("episode")?.i64()?.into_no_null_iter().map(|v| v as usize);
+                let ret = frame.column("episode_return")?.f64()?.into_no_null_iter();
+                let success = frame.column("success")?.bool()?.iter().map(|v| v.unwrap_or(false));
+                let steps = frame.column("env_steps")?.i64()?.into_no_null_iter().map(|v| v as usize);
+                run.episodes = episode.zip(ret).zip(success).zip(steps).map(|(((e, r), s), n)| (e, r, s, n)).collect();
+            }
+            Err(_) => run.missing.push("episodes.parquet".into()),
+        }
+        match read_parquet(&dir.join("updates.parquet")) {
+            Ok(frame) if frame.height() > 0 => {
+                let int = |name: &str| -> anyhow::Result<Vec<usize>> { Ok(frame.column(name)?.i64()?.into_no_null_iter().map(|v| v as usize).collect()) };
+                let float = |name: &str| -> anyhow::Result<Vec<f64>> { Ok(frame.column(name)?.f64()?.into_no_null_iter().collect()) };
+                let (u, e, c1, c2, a) = (int("update")?, int("episode")?, float("critic_1_loss")?, float("critic_2_loss")?, float("actor_loss")?);
+                run.updates = (0..u.len()).map(|i| (u[i], e[i], c1[i], c2[i], a[i])).collect();
+            }
+            Ok(_) => {}
+            Err(_) => run.missing.push("updates.parquet".into()),
+        }
+        if !run.missing.is_empty() {
+            gaps.push(format!("{relative}: missing {}", run.missing.join(", ")));
+        }
+        runs.push(run);
+    }
+    Ok((runs, gaps))
+}
+
+/// Mean and range over seeds of series indexed 0.., where each seed may be shorter.
+fn across_seeds(series: &[Vec<f64>]) -> Vec<(f64, f64, f64)> {
+    let len = series.iter().map(Vec::len).max().unwrap_or(0);
+    (0..len)
+        .map(|i| {
+            let values: Vec<f64> = series.iter().filter_map(|s| s.get(i).copied()).collect();
+            (mean(&values), values.iter().copied().fold(f64::INFINITY, f64::min), values.iter().copied().fold(f64::NEG_INFINITY, f64::max))
+        })
+        .collect()
+}
+
+/// Every `step`-th point (and the last), for plotting long series.
+fn thin<T: Copy>(points: &[(usize, T)], max_points: usize) -> Vec<(usize, T)> {
+    let step = points.len().div_ceil(max_points.max(1)).max(1);
+    let mut out: Vec<(usize, T)> = points.iter().step_by(step).copied().collect();
+    if let (Some(last), Some(kept)) = (points.last(), out.last()) {
+        if last.0 != kept.0 {
+            out.push(*last);
+        }
+    }
+    out
+}
+
+const COLOURS: [RGBColor; 3] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44)];
+
+fn method_colour(method: Method) -> RGBColor {
+    COLOURS[Method::ALL.iter().position(|&m| m == method).unwrap_or(0)]
+}
+
+fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    if hi - lo < 1e-9 {
+        // A flat series (no success yet, say) still gets a readable axis.
+        return (lo - 0.5, hi + 0.5);
+    }
+    let pad = (hi - lo) * 0.05;
+    (lo - pad, hi + pad)
+}
+
+/// One panel: mean line, shaded range, vertical boundaries.
+fn panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    curve: &[(usize, (f64, f64, f64))],
+    boundaries: &[usize],
+    seeds: usize,
+) -> PlotResult
+where
+    DB::ErrorType: 'static,
+{
+    let x_max = curve.last().map_or(1, |p| p.0.max(1)) as f64;
+    let (y_lo, y_hi) = bounds(curve.iter().flat_map(|(_, (m, lo, hi))| [*m, *lo, *hi]));
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..x_max, y_lo..y_hi)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 14))
+        .draw()?;
+    let colour = COLOURS[0];
+    if seeds > 1 {
+        let mut band: Vec<(f64, f64)> = curve.iter().map(|(x, (_, _, hi))| (*x as f64, *hi)).collect();
+        band.extend(curve.iter().rev().map(|(x, (_, lo, _))| (*x as f64, *lo)));
+        chart
+            .draw_series(std::iter::once(Polygon::new(band, colour.mix(0.2).filled())))?
+            .label(format!("range over {seeds} seeds"))
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], colour.mix(0.2).filled()));
+    }
+    chart
+        .draw_series(LineSeries::new(curve.iter().map(|(x, (m, _, _))| (*x as f64, *m)), colour.stroke_width(2)))?
+        .label(if seeds > 1 { format!("mean of {seeds} seeds") } else { "1 seed".to_string() })
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+    for (i, &b) in boundaries.iter().enumerate() {
+        let series = chart.draw_series(std::iter::once(PathElement::new(vec![(b as f64, y_lo), (b as f64, y_hi)], BLACK.mix(0.6).stroke_width(1))))?;
+        if i == 0 {
+            series.label("phase boundary").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.6)));
+        }
+    }
+    chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).label_font(("sans-serif", 13)).background_style(WHITE.mix(0.85)).border_style(BLACK.mix(0.5)).draw()?;
+    Ok(())
+}
+
+/// Draws a figure twice, as `<dir>/<stem>.png` and `.svg` (each written to a temporary name and
+/// renamed), with `$root` bound to the drawing area; records both paths in `$files`.
+macro_rules! render {
+    ($files:expr, $dir:expr, $stem:expr, $size:expr, |$root:ident| $body:expr) => {{
+        let png = $dir.join(format!("{}.png", $stem));
+        let svg = $dir.join(format!("{}.svg", $stem));
+        let (png_tmp, svg_tmp) = ($dir.join(format!(".{}.png.tmp.png", $stem)), $dir.join(format!(".{}.svg.tmp.svg", $stem)));
+        {
+            let $root = BitMapBackend::new(&png_tmp, $size).into_drawing_area();
+            $root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{}: {e}", png.display()))?;
+            let drawn: PlotResult = $body;
+            drawn.map_err(|e| anyhow::anyhow!("{}: {e}", png.display()))?;
+            $root.present().map_err(|e| anyhow::anyhow!("{}: {e}", png.display()))?;
+        }
+        {
+            let $root = SVGBackend::new(&svg_tmp, $size).into_drawing_area();
+            $root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{}: {e}", svg.display()))?;
+            let drawn: PlotResult = $body;
+            drawn.map_err(|e| anyhow::anyhow!("{}: {e}", svg.display()))?;
+            $root.present().map_err(|e| anyhow::anyhow!("{}: {e}", svg.display()))?;
+        }
+        std::fs::rename(&png_tmp, &png)?;
+        std::fs::rename(&svg_tmp, &svg)?;
+        $files.push(png);
+        $files.push(svg);
+    }};
+}
+
+/// The four panels of one (method, task).
+fn draw_training<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, runs: &[&Run], alpha: f64) -> PlotResult
+where
+    DB::ErrorType: 'static,
+{
+    let (header, body) = root.split_vertically(50);
+    header.titled(title, ("sans-serif", 22))?;
+    let panels = body.split_evenly((2, 2));
+    let seeds = runs.len();
+    let phases = &runs[0].spec.run.schedule.phases;
+    let episode_bounds: Vec<usize> = phases.iter().scan(0, |total, p| {
+        *total += p.episodes;
+        Some(*total)
+    }).take(phases.len().saturating_sub(1)).collect();
+    let rewards: Vec<Vec<f64>> = runs.iter().map(|r| ema(&r.episodes.iter().map(|e| e.1).collect::<Vec<_>>(), alpha)).collect();
+    let reward_curve: Vec<(usize, (f64, f64, f64))> = across_seeds(&rewards).into_iter().enumerate().collect();
+    let smoothed = format!("EMA, α = {alpha}");
+    panel(&panels[0], "reward per episode", "episode", &format!("return ({smoothed})"), &thin(&reward_curve, 1500), &episode_bounds, seeds)?;
+    // The first update of each boundary episode, from the first seed's records.
+    let update_bounds: Vec<usize> =
+        episode_bounds.iter().filter_map(|&b| runs[0].updates.iter().find(|u| u.1 >= b).map(|u| u.0)).collect();
+    let losses: [(&str, fn(&(usize, usize, f64, f64, f64)) -> f64); 3] =
+        [("critic 1 loss", |u| u.2), ("critic 2 loss", |u| u.3), ("actor loss", |u| u.4)];
+    for (area, (name, pick)) in panels[1..].iter().zip(losses) {
+        let series: Vec<Vec<f64>> = runs.iter().map(|r| ema(&r.updates.iter().map(pick).collect::<Vec<_>>(), alpha)).collect();
+        let curve: Vec<(usize, (f64, f64, f64))> = across_seeds(&series).into_iter().enumerate().collect();
+        if curve.is_empty() {
+            area.titled(&format!("{name}: no updates recorded"), ("sans-serif", 16))?;
+            continue;
+        }
+        panel(area, &format!("{name} per update"), "update", &format!("loss ({smoothed})"), &thin(&curve, 1500), &update_bounds, seeds)?;
+    }
+    Ok(())
+}
+
+/// A trailing-window success rate per episode.
+fn success_rate(episodes: &[(usize, f64, bool, usize)], window: usize) -> Vec<f64> {
+    let mut out = Vec::with_capacity(episodes.len());
+    let mut successes = 0usize;
+    for (i, e) in episodes.iter().enumerate() {
+        successes += usize::from(e.2);
+        if i >= window {
+            successes -= usize::from(episodes[i - window].2);
+        }
+        out.push(successes as f64 / (i + 1).min(window) as f64);
+    }
+    out
+}
+
+/// Mean over seeds and its 95 % bootstrap band at each x.
+fn mean_band(series: &[Vec<f64>], resamples: usize, points: usize) -> Vec<(usize, (f64, f64, f64))> {
+    let len = series.iter().map(Vec::len).min().unwrap_or(0);
+    let step = len.div_ceil(points.max(1)).max(1);
+    (0..len)
+        .step_by(step)
+        .map(|i| {
+            let values: Vec<f64> = series.iter().map(|s| s[i]).collect();
+            let (lo, hi) = bootstrap_mean_ci(&values, resamples, 0.95, i as u64);
+            (i, (mean(&values), lo, hi))
+        })
+        .collect()
+}
+
+/// Success rate against episodes and against env steps, one line per method, for one task.
+fn draw_comparison<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, by_method: &[(Method, Vec<&Run>)], options: &FigureOptions) -> PlotResult
+where
+    DB::ErrorType: 'static,
+{
+    let (header, body) = root.split_vertically(50);
+    header.titled(title, ("sans-serif", 22))?;
+    let panels = body.split_evenly((1, 2));
+    for (k, area) in panels.iter().enumerate() {
+        let by_steps = k == 1;
+        let mut curves = Vec::new();
+        for (method, runs) in by_method {
+            let rates: Vec<Vec<f64>> = runs.iter().map(|r| success_rate(&r.episodes, options.success_window)).collect();
+            let curve: Vec<(f64, (f64, f64, f64))> = if by_steps {
+                // Each seed as a step function of env steps, on a common grid.
+                let end = runs.iter().filter_map(|r| r.episodes.last().map(|e| e.3)).min().unwrap_or(0);
+                let grid: Vec<usize> = (1..=200).map(|g| g * end / 200).collect();
+                let on_grid: Vec<Vec<f64>> = runs
+                    .iter()
+                    .zip(&rates)
+                    .map(|(r, rate)| grid.iter().map(|&g| r.episodes.iter().rposition(|e| e.3 <= g).map_or(0.0, |i| rate[i])).collect())
+                    .collect();
+                mean_band(&on_grid, options.resamples, 200).into_iter().map(|(i, v)| (grid[i] as f64, v)).collect()
+            } else {
+                mean_band(&rates, options.resamples, 300).into_iter().map(|(i, v)| (i as f64 + 1.0, v)).collect()
+            };
+            curves.push((*method, runs.len(), curve));
+        }
+        let x_max = curves.iter().flat_map(|(_, _, c)| c.last().map(|p| p.0)).fold(1.0, f64::max);
+        let mut chart = ChartBuilder::on(area)
+            .caption(if by_steps { "against env steps" } else { "against episodes" }, ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..x_max, 0.0..1.05)?;
+        chart
+            .configure_mesh()
+            .x_desc(if by_steps { "env steps" } else { "episode" })
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .y_desc(format!("success rate (last {} episodes)", options.success_window))
+            .label_style(("sans-serif", 13))
+            .axis_desc_style(("sans-serif", 14))
+            .draw()?;
+        for (method, seeds, curve) in &curves {
+            let colour = method_colour(*method);
+            if *seeds > 1 {
+                let mut band: Vec<(f64, f64)> = curve.iter().map(|(x, (_, _, hi))| (*x, *hi)).collect();
+                band.extend(curve.iter().rev().map(|(x, (_, lo, _))| (*x, *lo)));
+                chart.draw_series(std::iter::once(Polygon::new(band, colour.mix(0.15).filled())))?;
+            }
+            chart
+                .draw_series(LineSeries::new(curve.iter().map(|(x, (m, _, _))| (*x, *m)), colour.stroke_width(2)))?
+                .label(format!("{method} (mean of {seeds} seeds, 95 % band)"))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+        }
+        chart.configure_series_labels().position(SeriesLabelPosition::UpperLeft).label_font(("sans-serif", 13)).background_style(WHITE.mix(0.85)).border_style(BLACK.mix(0.5)).draw()?;
+    }
+    Ok(())
+}
+
+/// Final success per (task, method): IQM over seeds and its 95 % interval, plus all tasks.
+struct FinalScore {
+    group: String,
+    method: Method,
+    iqm: f64,
+    interval: (f64, f64),
+}
+
+fn final_scores(runs: &[Run], resamples: usize) -> Vec<FinalScore> {
+    let last_100 = |r: &Run| {
+        let tail = &r.episodes[r.episodes.len().saturating_sub(100)..];
+        tail.iter().filter(|e| e.2).count() as f64 / tail.len().max(1) as f64
+    };
+    let mut out = Vec::new();
+    for method in Method::ALL {
+        let mut per_task: BTreeMap<Task, Vec<f64>> = BTreeMap::new();
+        for run in runs.iter().filter(|r| r.spec.method == method && !r.episodes.is_empty()) {
+            per_task.entry(run.spec.task).or_default().push(last_100(run));
+        }
+        for (task, scores) in &per_task {
+            let interval = stratified_bootstrap_iqm_ci(std::slice::from_ref(scores), resamples, 0.95, 7);
+            out.push(FinalScore { group: task.name().to_string(), method, iqm: iqm(scores), interval });
+        }
+        if per_task.len() > 1 {
+            let strata: Vec<Vec<f64>> = per_task.values().cloned().collect();
+            let all: Vec<f64> = strata.concat();
+            let interval = stratified_bootstrap_iqm_ci(&strata, resamples, 0.95, 7);
+            out.push(FinalScore { group: "all tasks".into(), method, iqm: iqm(&all), interval });
+        }
+    }
+    out
+}
+
+fn draw_final<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, scores: &[FinalScore]) -> PlotResult
+where
+    DB::ErrorType: 'static,
+{
+    let mut groups: Vec<String> = Vec::new();
+    for s in scores {
+        if !groups.contains(&s.group) {
+            groups.push(s.group.clone());
+        }
+    }
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 20))
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(-0.5..groups.len() as f64 - 0.5, 0.0..1.05)?;
+    let names = groups.clone();
+    chart
+        .configure_mesh()
+        .x_labels(groups.len())
+        .x_label_formatter(&move |x| names.get(x.round() as usize).cloned().unwrap_or_default())
+        .y_desc("success, last 100 episodes (IQM over seeds)")
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 14))
+        .disable_x_mesh()
+        .draw()?;
+    for (k, method) in Method::ALL.iter().enumerate() {
+        let colour = method_colour(*method);
+        let offset = (k as f64 - 1.0) * 0.2;
+        let points: Vec<&FinalScore> = scores.iter().filter(|s| s.method == *method).collect();
+        if points.is_empty() {
+            continue;
+        }
+        let position = |s: &FinalScore| groups.iter().position(|g| *g == s.group).unwrap_or(0) as f64 + offset;
+        chart.draw_series(points.iter().map(|s| PathElement::new(vec![(position(s), s.interval.0), (position(s), s.interval.1)], colour.stroke_width(2))))?;
+        chart
+            .draw_series(points.iter().map(|s| Circle::new((position(s), s.iqm), 5, colour.filled())))?
+            .label(format!("{method} (IQM, 95 % stratified-bootstrap interval)"))
+            .legend(move |(x, y)| Circle::new((x + 10, y), 5, colour.filled()));
+    }
+    chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).label_font(("sans-serif", 13)).background_style(WHITE.mix(0.85)).border_style(BLACK.mix(0.5)).draw()?;
+    Ok(())
+}
+
+/// Reads a sweep folder and writes every figure and `REPORT.md` into it (figures under
+/// `figures/`).
+pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<FiguresReport> {
+    register_font();
+    let (runs, gaps) = read_runs(folder)?;
+    let out = folder.join("figures");
+    std::fs::create_dir_all(&out)?;
+    let mut files = Vec::new();
+    let synthetic = runs.iter().any(|r| r.manifest.demonstrations.as_ref().is_some_and(|d| d.synthetic));
+    let demo_label = if synthetic { " (synthetic scripted demonstrations)" } else { "" };
+
+    let mut groups: BTreeMap<(Task, Method), Vec<&Run>> = BTreeMap::new();
+    for run in runs.iter().filter(|r| !r.episodes.is_empty()) {
+        groups.entry((run.spec.task, run.spec.method)).or_default().push(run);
+    }
+    let mut training = Vec::new();
+    for ((task, method), group) in &groups {
+        let stem = match paper_figure(*method, *task) {
+            Some(n) => format!("figure-{n}-{}-{}", task.slug(), method.name()),
+            None => format!("training-{}-{}", task.slug(), method.name()),
+        };
+        let missing: Vec<String> = runs.iter().filter(|r| r.spec.task == *task && r.spec.method == *method && r.episodes.is_empty()).map(|r| format!("seed {}", r.spec.seed)).collect();
+        let title = format!(
+            "{}{task}, {method}{demo_label}{}",
+            paper_figure(*method, *task).map(|n| format!("Paper Figure {n}: ")).unwrap_or_default(),
+            if missing.is_empty() { String::new() } else { format!(" — missing: {}", missing.join(", ")) }
+        );
+        render!(files, out, stem, (1400, 1000), |root| draw_training(&root, &title, group, options.ema_alpha));
+        training.push((*task, *method, stem));
+    }
+    let mut comparisons = Vec::new();
+    let tasks: Vec<Task> = groups.keys().map(|(t, _)| *t).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
+    for task in &tasks {
+        let by_method: Vec<(Method, Vec<&Run>)> = Method::ALL.iter().filter_map(|m| groups.get(&(*task, *m)).map(|g| (*m, g.clone()))).collect();
+        let stem = format!("success-{}", task.slug());
+        let title = format!("{task}: success rate of the three methods{demo_label}");
+        render!(files, out, stem, (1600, 700), |root| draw_comparison(&root, &title, &by_method, options));
+        comparisons.push((*task, stem));
+    }
+    let scores = final_scores(&runs, options.resamples);
+    let final_title = format!("Final success per method and task{demo_label}");
+    render!(files, out, "final-success", (1300, 700), |root| draw_final(&root, &final_title, &scores));
+
+    let report = report(folder, &runs, &gaps, &training, &comparisons, options)?;
+    let report_path = folder.join("REPORT.md");
+    crate::atomic_file::write_atomically(&report_path, |w| std::io::Write::write_all(w, report.as_bytes()))?;
+    files.push(report_path);
+    Ok(FiguresReport { files, gaps })
+}
+
+fn cell(values: &[f64], resamples: usize) -> String {
+    if values.is_empty() {
+        return "–".into();
+    }
+    let m = mean(values);
+    if values.len() == 1 {
+        return format!("{m:.2}");
+    }
+    let (lo, hi) = bootstrap_mean_ci(values, resamples, 0.95, 11);
+    format!("{m:.2} [{lo:.2}, {hi:.2}]")
+}
+
+fn report(folder: &Path, runs: &[Run], gaps: &[String], training: &[(Task, Method, String)], comparisons: &[(Task, String)], options: &FigureOptions) -> anyhow::Result<String> {
+    let summary = crate::metrics::read_parquet(&folder.join("summary.parquet"))?;
+    let text = |name: &str| -> anyhow::Result<Vec<String>> { Ok(summary.column(name)?.str()?.iter().map(|s| s.unwrap_or("").to_string()).collect()) };
+    let float = |name: &str| -> anyhow::Result<Vec<Option<f64>>> { Ok(summary.column(name)?.cast(&polars::prelude::DataType::Float64)?.f64()?.iter().collect()) };
+    let (tasks, methods) = (text("task")?, text("method")?);
+    let columns = [float("phase_1")?, float("phase_2")?, float("phase_3")?, float("last_100")?];
+    let name = folder.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let mut out = format!("# Sweep `{name}`
+
+");
+    let mut sources: Vec<String> = runs
+        .iter()
+        .filter_map(|r| r.manifest.demonstrations.as_ref().map(|d| format!("{}: {} — {} ({} episodes, {} transitions, content hash {}){}", r.spec.task, d.source, d.generator, d.episodes, d.transitions, &d.content_hash[..16], if d.synthetic { " — **SYNTHETIC** scripted demonstrations, not the paper's human teleoperation" } else { "" })))
+        .collect();
+    sources.sort();
+    sources.dedup();
+    out += "## Demonstrations
+
+";
+    if sources.is_empty() {
+        out += "None of these runs used demonstrations.
+";
+    }
+    for s in &sources {
+        out += &format!("- {s}
+");
+    }
+    out += &format!(
+        "
+## Success rates
+
+Share of successful episodes in each phase and over the last 100 episodes: mean over seeds and its 95 % bootstrap interval ({} resamples), from `summary.csv`. The paper's numbers are its code's logs for three-phase SAC (one unseeded run each, human demonstrations, `shared/spec/method.md`).
+
+",
+        options.resamples
+    );
+    out += "| task | method | seeds | phase 1 | phase 2 | phase 3 | last 100 | paper (I / II / III / last 100) |
+|---|---|---|---|---|---|---|---|
+";
+    let mut keys: Vec<(String, String)> = tasks.iter().cloned().zip(methods.iter().cloned()).collect();
+    keys.sort();
+    keys.dedup();
+    for (task, method) in &keys {
+        let rows: Vec<usize> = (0..tasks.len()).filter(|&i| tasks[i] == *task && methods[i] == *method).collect();
+        let cells: Vec<String> = columns.iter().map(|c| cell(&rows.iter().filter_map(|&i| c[i]).collect::<Vec<_>>(), options.resamples)).collect();
+        let paper = match (task.parse::<Task>(), method.as_str()) {
+            (Ok(t), "three-phase") => PAPER_THREE_PHASE.iter().find(|(pt, _)| *pt == t).map(|(_, v)| format!("{:.2} / {:.2} / {:.2} / {:.2}", v[0], v[1], v[2], v[3])),
+            (Ok(Task::Microwave), m) => PAPER_BASELINES.iter().find(|(pm, _)| pm.name() == m).map(|(_, s)| s.to_string()),
+            _ => None,
+        };
+        out += &format!("| {task} | {method} | {} | {} | {} | {} | {} | {} |
+", rows.len(), cells[0], cells[1], cells[2], cells[3], paper.unwrap_or_else(|| "–".into()));
+    }
+    out += "
+## Figures
+
+";
+    for (task, method, stem) in training {
+        out += &format!("- {task}, {method}: [PNG](figures/{stem}.png), [SVG](figures/{stem}.svg)
+");
+    }
+    for (task, stem) in comparisons {
+        out += &format!("- {task}, the methods compared: [PNG](figures/{stem}.png), [SVG](figures/{stem}.svg)
+");
+    }
+    out += "- final success, IQM with stratified-bootstrap intervals: [PNG](figures/final-success.png), [SVG](figures/final-success.svg)
+";
+    out += "
+## Gaps
+
+";
+    if gaps.is_empty() {
+        out += "None: every run folder has its files.
+";
+    }
+    for g in gaps {
+        out += &format!("- {g}
+");
+    }
+    Ok(out)
+}

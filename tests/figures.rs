@@ -1,0 +1,135 @@
+//! `figures` on a small sweep: the expected files, decodable PNGs, the report against the
+//! summary, and bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_kitchen-sac");
+
+const SWEEP: &str = r#"
+name = "fig"
+preset = "paper"
+tasks = ["microwave", "slide cabinet"]
+seeds = [0, 1, 2]
+[env]
+max_episode_steps = 12
+[sac]
+hidden = [8, 8]
+batch_size = 8
+buffer_capacity = 5000
+updates_per_step = 1
+warmup_transitions = 20
+[demos]
+source = "scripted"
+episodes = 2
+[methods.sac]
+phases = [{ episodes = 3, expert_ratio = 0.0 }]
+[methods.sac-demos]
+phases = [{ episodes = 3, expert_ratio = 1.0 }]
+[methods.three-phase]
+phases = [{ episodes = 1, expert_ratio = 0.5 }, { episodes = 1, expert_ratio = 0.25 }, { episodes = 1, expert_ratio = 0.0 }]
+"#;
+
+fn sweep(dir: &Path) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let file = dir.join("fig.toml");
+    std::fs::write(&file, SWEEP).unwrap();
+    let out = Command::new(BIN)
+        .arg("sweep")
+        .arg(&file)
+        .arg("--out")
+        .arg(dir.join("results"))
+        .env("KITCHEN_SAC_CACHE", dir.join("cache"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    dir.join("results/fig")
+}
+
+fn figures(folder: &Path) -> std::process::Output {
+    Command::new(BIN).arg("figures").arg(folder).output().unwrap()
+}
+
+#[test]
+fn figures_of_a_sweep() {
+    let dir = std::env::temp_dir().join(format!("kitchen-sac-figures-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let folder = sweep(&dir);
+    let out = figures(&folder);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    let mut expected = vec![
+        "figure-3-microwave-sac",
+        "figure-4-microwave-sac-demos",
+        "figure-5-microwave-three-phase",
+        "figure-8-slide-cabinet-three-phase",
+        "training-slide-cabinet-sac",
+        "training-slide-cabinet-sac-demos",
+        "success-microwave",
+        "success-slide-cabinet",
+        "final-success",
+    ];
+    expected.sort();
+    let mut found: Vec<String> = std::fs::read_dir(folder.join("figures")).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    found.sort();
+    let wanted: Vec<String> = expected.iter().flat_map(|s| [format!("{s}.png"), format!("{s}.svg")]).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
+    assert_eq!(found, wanted);
+    for name in &found {
+        let path = folder.join("figures").join(name);
+        if name.ends_with(".png") {
+            let image = image::open(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert!(image.width() >= 1000 && image.height() >= 600, "{name}");
+        } else {
+            let svg = std::fs::read_to_string(&path).unwrap();
+            assert!(svg.starts_with("<svg") && svg.contains("</svg>") && svg.contains("<text"), "{name}: text is drawn");
+        }
+    }
+
+    // The report's table: one row per (task, method), means over seeds from summary.csv.
+    let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
+    assert!(report.contains("**SYNTHETIC**"), "the demonstrations are labelled synthetic");
+    let summary = std::fs::read_to_string(folder.join("summary.csv")).unwrap();
+    let mut lines = summary.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let rows: Vec<Vec<String>> = lines.map(|l| l.split(',').map(String::from).collect()).collect();
+    for task in ["microwave", "slide cabinet"] {
+        for method in ["sac", "sac-demos", "three-phase"] {
+            let seeds: Vec<&Vec<String>> = rows.iter().filter(|r| r[col("task")] == task && r[col("method")] == method).collect();
+            assert_eq!(seeds.len(), 3);
+            let mean = |name: &str| seeds.iter().map(|r| r[col(name)].parse::<f64>().unwrap()).sum::<f64>() / 3.0;
+            let line = report.lines().find(|l| l.starts_with(&format!("| {task} | {method} |"))).unwrap_or_else(|| panic!("{task} / {method} row"));
+            let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+            assert_eq!(cells[3], "3", "{line}");
+            assert!(cells[4].starts_with(&format!("{:.2}", mean("phase_1"))), "{line}");
+            assert!(cells[7].starts_with(&format!("{:.2}", mean("last_100"))), "{line}");
+        }
+    }
+    assert!(report.contains("| microwave | three-phase | 3 |") && report.contains("0.20 / 0.90 / 0.98 / 0.99"), "the paper's numbers sit beside ours");
+    for stem in &expected {
+        assert!(report.contains(&format!("figures/{stem}.png")), "the report links {stem}");
+    }
+    assert!(report.contains("None: every run folder has its files."));
+
+    // A run with a missing file is a marked gap, not a silent hole.
+    std::fs::remove_file(folder.join("slide-cabinet/sac/seed-2/episodes.parquet")).unwrap();
+    let out = figures(&folder);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("gap: slide-cabinet/sac/seed-2: missing episodes.parquet"));
+    let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
+    assert!(report.contains("- slide-cabinet/sac/seed-2: missing episodes.parquet"), "{report}");
+    let svg = std::fs::read_to_string(folder.join("figures/training-slide-cabinet-sac.svg")).unwrap();
+    assert!(svg.contains("missing: seed 2"), "the figure names the missing seed");
+}
+
+#[test]
+fn a_folder_that_is_not_a_sweep_is_an_error() {
+    let dir = std::env::temp_dir().join(format!("kitchen-sac-figures-empty-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = figures(&dir);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("not a sweep folder"), "{stderr}");
+    let out = figures(Path::new("/no/such/sweep"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no such folder"));
+}
