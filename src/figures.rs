@@ -257,7 +257,8 @@ where
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], colour.mix(0.2).filled()));
     }
     chart
-        .draw_series(LineSeries::new(curve.iter().map(|(x, (m, _, _))| (*x as f64, *m)), colour.stroke_width(2)))?
+        // Width 1: wider polylines grow miter spikes at the sharp turns of noisy loss curves.
+        .draw_series(LineSeries::new(curve.iter().map(|(x, (m, _, _))| (*x as f64, *m)), colour.stroke_width(1)))?
         .label(if seeds > 1 { format!("mean of {seeds} seeds") } else { "1 seed".to_string() })
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
     for (i, &b) in boundaries.iter().enumerate() {
@@ -412,7 +413,7 @@ where
                 chart.draw_series(std::iter::once(Polygon::new(band, colour.mix(0.15).filled())))?;
             }
             chart
-                .draw_series(LineSeries::new(curve.iter().map(|(x, (m, _, _))| (*x, *m)), colour.stroke_width(2)))?
+                .draw_series(LineSeries::new(curve.iter().map(|(x, (m, _, _))| (*x, *m)), colour.stroke_width(1)))?
                 .label(format!("{method} (mean of {seeds} seeds, 95 % band)"))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
         }

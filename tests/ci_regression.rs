@@ -62,4 +62,32 @@ fn ci_sweep_reproduces_the_reference_summary() {
         }
     }
     assert!(differences.is_empty(), "the CI sweep's summary differs from experiments/ci-reference.csv:\n{}", differences.join("\n"));
+
+    // `figures` on the CI sweep: every expected file, each PNG decodable, the report complete.
+    let status = Command::new(BIN).arg("figures").arg(out.join("ci")).status().unwrap();
+    assert!(status.success(), "figures on the CI sweep failed");
+    let mut stems: Vec<String> = vec!["final-success".into()];
+    for task in ["microwave", "top-burner", "hinge-cabinet", "slide-cabinet"] {
+        stems.push(format!("success-{task}"));
+    }
+    stems.extend(
+        ["figure-3-microwave-sac", "figure-4-microwave-sac-demos", "figure-5-microwave-three-phase", "figure-6-top-burner-three-phase"]
+            .iter()
+            .chain(&["figure-7-hinge-cabinet-three-phase", "figure-8-slide-cabinet-three-phase"])
+            .map(|s| s.to_string()),
+    );
+    for task in ["top-burner", "hinge-cabinet", "slide-cabinet"] {
+        for method in ["sac", "sac-demos"] {
+            stems.push(format!("training-{task}-{method}"));
+        }
+    }
+    let figures = out.join("ci/figures");
+    let count = std::fs::read_dir(&figures).unwrap().count();
+    assert_eq!(count, 2 * stems.len(), "PNG and SVG of {} figures", stems.len());
+    for stem in &stems {
+        image::open(figures.join(format!("{stem}.png"))).unwrap_or_else(|e| panic!("{stem}.png: {e}"));
+        assert!(figures.join(format!("{stem}.svg")).exists(), "{stem}.svg");
+    }
+    let report = std::fs::read_to_string(out.join("ci/REPORT.md")).unwrap();
+    assert_eq!(report.lines().filter(|l| l.starts_with("| ") && !l.starts_with("| task")).count(), 12, "a row per (task, method)");
 }
