@@ -396,7 +396,8 @@ where
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d(0.0..x_max, 0.0..1.05)?;
+            // From just below 0, so a method that never succeeds shows as a line above the axis.
+            .build_cartesian_2d(0.0..x_max, -0.03..1.05)?;
         chart
             .configure_mesh()
             .x_desc(if by_steps { "env steps" } else { "episode" })
@@ -414,7 +415,7 @@ where
             }
             chart
                 .draw_series(LineSeries::new(curve.iter().map(|(x, (m, _, _))| (*x, *m)), colour.stroke_width(1)))?
-                .label(format!("{method} (mean of {seeds} seeds, 95 % band)"))
+                .label(if *seeds > 1 { format!("{method} (mean of {seeds} seeds, 95 % bootstrap band)") } else { format!("{method} (1 seed)") })
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
         }
         chart.configure_series_labels().position(SeriesLabelPosition::UpperLeft).label_font(("sans-serif", 13)).background_style(WHITE.mix(0.85)).border_style(BLACK.mix(0.5)).draw()?;
@@ -470,7 +471,7 @@ where
         .margin(15)
         .x_label_area_size(50)
         .y_label_area_size(70)
-        .build_cartesian_2d(-0.5..groups.len() as f64 - 0.5, 0.0..1.05)?;
+        .build_cartesian_2d(-0.5..groups.len() as f64 - 0.5, -0.03..1.05)?;
     let names = groups.clone();
     chart
         .configure_mesh()
