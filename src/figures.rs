@@ -80,6 +80,9 @@ pub fn paper_figure(method: Method, task: Task) -> Option<u32> {
     }
 }
 
+/// One update record: (update, episode, critic 1 loss, critic 2 loss, actor loss).
+type UpdateRow = (usize, usize, f64, f64, f64);
+
 /// One run's data, as read from its folder.
 #[derive(Debug, Clone)]
 struct Run {
@@ -87,8 +90,7 @@ struct Run {
     manifest: Manifest,
     /// (episode, return, success, env_steps)
     episodes: Vec<(usize, f64, bool, usize)>,
-    /// (update, episode, critic 1, critic 2, actor)
-    updates: Vec<(usize, usize, f64, f64, f64)>,
+    updates: Vec<UpdateRow>,
     /// Files the folder lacks.
     missing: Vec<String>,
 }
@@ -320,7 +322,7 @@ where
     // The first update of each boundary episode, from the first seed's records.
     let update_bounds: Vec<usize> =
         episode_bounds.iter().filter_map(|&b| runs[0].updates.iter().find(|u| u.1 >= b).map(|u| u.0)).collect();
-    let losses: [(&str, fn(&(usize, usize, f64, f64, f64)) -> f64); 3] =
+    let losses: [(&str, fn(&UpdateRow) -> f64); 3] =
         [("critic 1 loss", |u| u.2), ("critic 2 loss", |u| u.3), ("actor loss", |u| u.4)];
     for (area, (name, pick)) in panels[1..].iter().zip(losses) {
         let series: Vec<Vec<f64>> = runs.iter().map(|r| ema(&r.updates.iter().map(pick).collect::<Vec<_>>(), alpha)).collect();

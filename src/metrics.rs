@@ -29,36 +29,60 @@ impl MetricsError {
 /// A table of `records` with the fields named in `columns`, in that order (serde's names),
 /// typed from the values: booleans, integers, floats (nullable) or strings.
 pub fn records_frame<T: Serialize>(records: &[T], columns: &[&str]) -> PolarsResult<DataFrame> {
-    let rows: Vec<serde_json::Map<String, serde_json::Value>> = records
-        .iter()
-        .map(|r| match serde_json::to_value(r) {
-            Ok(serde_json::Value::Object(map)) => map,
-            _ => panic!("records serialise to objects"),
-        })
-        .collect();
-    if let Some(first) = rows.first() {
-        let mut fields: Vec<&str> = first.keys().map(String::as_str).collect();
-        let mut named = columns.to_vec();
-        fields.sort();
-        named.sort();
-        assert_eq!(fields, named, "the columns name every field of the record");
+    /// A column being filled, its type taken from the first record.
+    enum Values {
+        Bool(Vec<Option<bool>>),
+        Int(Vec<Option<i64>>),
+        Float(Vec<Option<f64>>),
+        Text(Vec<Option<String>>),
     }
-    let names: Vec<String> = columns.iter().map(|c| c.to_string()).collect();
-    let mut series = Vec::with_capacity(names.len());
-    for name in &names {
-        let values: Vec<&serde_json::Value> = rows.iter().map(|r| &r[name.as_str()]).collect();
-        let column = match values.first() {
-            None => Column::new(name.as_str().into(), Vec::<f64>::new()),
-            Some(serde_json::Value::Bool(_)) => Column::new(name.as_str().into(), values.iter().map(|v| v.as_bool()).collect::<Vec<_>>()),
-            Some(v) if v.is_u64() || v.is_i64() => Column::new(name.as_str().into(), values.iter().map(|v| v.as_i64()).collect::<Vec<_>>()),
-            Some(serde_json::Value::Number(_)) | Some(serde_json::Value::Null) => {
-                Column::new(name.as_str().into(), values.iter().map(|v| v.as_f64()).collect::<Vec<_>>())
-            }
-            Some(_) => Column::new(name.as_str().into(), values.iter().map(|v| v.as_str().map(String::from).unwrap_or_else(|| v.to_string())).collect::<Vec<_>>()),
+    // One record at a time: a run's update table has millions of rows, so no record is kept
+    // as a JSON map longer than it takes to move its fields into the columns.
+    let mut data: Vec<Values> = Vec::new();
+    for (i, record) in records.iter().enumerate() {
+        let serde_json::Value::Object(map) = serde_json::to_value(record).expect("records serialise") else {
+            panic!("records serialise to objects");
         };
-        series.push(column);
+        if i == 0 {
+            let mut fields: Vec<&str> = map.keys().map(String::as_str).collect();
+            let mut named = columns.to_vec();
+            fields.sort();
+            named.sort();
+            assert_eq!(fields, named, "the columns name every field of the record");
+            data = columns
+                .iter()
+                .map(|c| match &map[*c] {
+                    serde_json::Value::Bool(_) => Values::Bool(Vec::with_capacity(records.len())),
+                    v if v.is_u64() || v.is_i64() => Values::Int(Vec::with_capacity(records.len())),
+                    serde_json::Value::Number(_) | serde_json::Value::Null => Values::Float(Vec::with_capacity(records.len())),
+                    _ => Values::Text(Vec::with_capacity(records.len())),
+                })
+                .collect();
+        }
+        for (column, name) in data.iter_mut().zip(columns) {
+            let value = &map[*name];
+            match column {
+                Values::Bool(v) => v.push(value.as_bool()),
+                Values::Int(v) => v.push(value.as_i64()),
+                Values::Float(v) => v.push(value.as_f64()),
+                Values::Text(v) => v.push(value.as_str().map(String::from).or_else(|| (!value.is_null()).then(|| value.to_string()))),
+            }
+        }
     }
-    DataFrame::new(rows.len(), series)
+    let series: Vec<Column> = if data.is_empty() {
+        columns.iter().map(|c| Column::new((*c).into(), Vec::<f64>::new())).collect()
+    } else {
+        data.into_iter()
+            .zip(columns)
+            .map(|(values, name)| match values {
+                Values::Bool(v) => Column::new((*name).into(), v),
+                Values::Int(v) => Column::new((*name).into(), v),
+                Values::Float(v) => Column::new((*name).into(), v),
+                Values::Text(v) => Column::new((*name).into(), v),
+            })
+            .collect()
+    };
+    DataFrame::new(records.len(), series)
 }
 
 /// Writes `frame` as `dir/stem.csv` and `dir/stem.parquet`.

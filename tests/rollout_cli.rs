@@ -15,7 +15,7 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-fn rollout(args: &[&str], actions: &str, dir: &PathBuf) -> (bool, String, Option<csv::Reader<std::fs::File>>) {
+fn rollout(args: &[&str], actions: &str, dir: &std::path::Path) -> (bool, String, Option<csv::Reader<std::fs::File>>) {
     let actions_path = dir.join("actions.csv");
     let out_path = dir.join("trace.csv");
     std::fs::write(&actions_path, actions).unwrap();
