@@ -239,3 +239,21 @@ fn a_run_killed_mid_way_continues_from_its_checkpoint() {
     assert!(log.contains("resuming from its checkpoint after episode"), "{log}");
     assert_eq!(records(&dir.join("results/long")), records(&reference.join("results/long")));
 }
+
+#[test]
+fn run_runs_one_run_of_the_grid() {
+    let dir = scratch("single");
+    let file = dir.join("experiment.toml");
+    std::fs::write(&file, TINY).unwrap();
+    let run = |args: &[&str]| {
+        Command::new(BIN).arg("run").arg(&file).args(args).arg("--out").arg(dir.join("results")).env("KITCHEN_SAC_CACHE", dir.join("cache")).output().unwrap()
+    };
+    let out = run(&["--task", "slide-cabinet", "--method", "three-phase", "--seed", "1"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let manifest = std::fs::read_to_string(dir.join("results/tiny/slide-cabinet/three-phase/seed-1/manifest.json")).unwrap();
+    assert!(manifest.contains("\"done\""));
+    assert!(!dir.join("results/tiny/microwave").exists(), "only the one run");
+    let out = run(&["--task", "microwave", "--method", "sac-demos", "--seed", "0"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("has no run microwave / sac-demos / seed 0"), "{}", String::from_utf8_lossy(&out.stderr));
+}
