@@ -8,7 +8,7 @@ use kitchen_sac::env::kitchen::{KitchenConfig, KitchenEnv, Preset, Task};
 use kitchen_sac::env::pendulum::Pendulum;
 use kitchen_sac::demos::{generate, DemonstrationSet};
 use kitchen_sac::env::kitchen::{KitchenModel, ObservationLayout};
-use kitchen_sac::run::{train, EpisodeRecord, MemorySink, RunConfig, RunOutcome};
+use kitchen_sac::run::{train, train_from, Checkpoint, EpisodeRecord, EvaluationRecord, MemorySink, RunConfig, RunOutcome, Sink, TrainState, UpdateRecord};
 use kitchen_sac::schedule::{Phase, Schedule};
 
 fn tiny_sac() -> SacConfig {
@@ -128,4 +128,53 @@ fn three_phase_kitchen_run_switches_phases_and_is_deterministic() {
     assert_eq!(phases, vec![(0, 0.5), (1, 0.25), (2, 0.0)]);
     assert!(sink.episodes.iter().all(|e| e.length == 12));
     assert_eq!(run(), (outcome, sink), "same config and seed, same records");
+}
+
+/// Records to memory and keeps the bytes of the checkpoint after `at` episodes.
+struct CheckpointingSink {
+    inner: MemorySink,
+    at: usize,
+    saved: Option<(Vec<u8>, MemorySink)>,
+}
+
+impl Sink for CheckpointingSink {
+    fn episode(&mut self, record: &EpisodeRecord) {
+        self.inner.episode(record)
+    }
+    fn update(&mut self, record: &UpdateRecord) {
+        self.inner.update(record)
+    }
+    fn evaluation(&mut self, record: &EvaluationRecord) {
+        self.inner.evaluation(record)
+    }
+    fn finished(&mut self, outcome: &RunOutcome) {
+        self.inner.finished(outcome)
+    }
+    fn wants_checkpoint(&self, episodes_done: usize) -> bool {
+        episodes_done == self.at
+    }
+    fn checkpoint(&mut self, checkpoint: &Checkpoint<'_>) {
+        let bytes = bincode::serde::encode_to_vec(checkpoint, bincode::config::standard()).unwrap();
+        self.saved = Some((bytes, self.inner.clone()));
+    }
+}
+
+#[test]
+fn a_run_resumed_from_a_checkpoint_matches_the_uninterrupted_run() {
+    // Auto α, random steps and evaluations: every piece of state a checkpoint must carry.
+    let config = pendulum_run(5, 6);
+    let mut whole = MemorySink::default();
+    train(&mut Pendulum::new(), &mut Pendulum::new(), &[], &config, &mut whole).unwrap();
+
+    let mut sink = CheckpointingSink { inner: MemorySink::default(), at: 3, saved: None };
+    train(&mut Pendulum::new(), &mut Pendulum::new(), &[], &config, &mut sink).unwrap();
+    let (bytes, before) = sink.saved.expect("a checkpoint after episode 3");
+    assert_eq!(before.episodes.len(), 3);
+    let (state, _): (TrainState, usize) = bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).unwrap();
+    assert_eq!(state.next_episode, 3);
+
+    // A fresh process would start here: new environments, the records so far, the state.
+    let mut resumed = MemorySink { outcome: None, ..before };
+    train_from(&mut Pendulum::new(), &mut Pendulum::new(), &[], &config, &mut resumed, Some(state)).unwrap();
+    assert_eq!(timeless(resumed), timeless(whole));
 }
