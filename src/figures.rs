@@ -83,6 +83,12 @@ pub fn paper_figure(method: Method, task: Task) -> Option<u32> {
 /// One update record: (update, episode, critic 1 loss, critic 2 loss, actor loss).
 type UpdateRow = (usize, usize, f64, f64, f64);
 
+/// Update rows kept per run for plotting. A full-length run has millions of updates; each
+/// loss is smoothed over all of them as it is read, and only every k-th smoothed row is kept,
+/// with k fixed by the run's configuration, so the seeds of a (method, task) keep the same
+/// update indices.
+const UPDATE_POINTS: usize = 4000;
+
 /// One run's data, as read from its folder.
 #[derive(Debug, Clone)]
 struct Run {
@@ -90,7 +96,9 @@ struct Run {
     manifest: Manifest,
     /// (episode, return, success, env_steps)
     episodes: Vec<(usize, f64, bool, usize)>,
+    /// Every `update_stride`-th update, losses already smoothed (EMA over every update).
     updates: Vec<UpdateRow>,
+    update_stride: usize,
     /// Files the folder lacks.
     missing: Vec<String>,
 }
@@ -111,7 +119,7 @@ fn register_font() {
     });
 }
 
-fn read_runs(folder: &Path) -> anyhow::Result<(Vec<Run>, Vec<String>)> {
+fn read_runs(folder: &Path, alpha: f64) -> anyhow::Result<(Vec<Run>, Vec<String>)> {
     anyhow::ensure!(folder.is_dir(), "{}: no such folder (expected a sweep folder, results/<sweep>)", folder.display());
     let mut manifests = Vec::new();
     let mut stack = vec![folder.to_path_buf()];
@@ -149,7 +157,10 @@ fn read_runs(folder: &Path) -> anyhow::Result<(Vec<Run>, Vec<String>)> {
                 continue;
             }
         };
-        let mut run = Run { spec, manifest, episodes: vec![], updates: vec![], missing: vec![] };
+        // Updates a run of this configuration makes at most, for a stride common to its seeds.
+        let most_updates = spec.run.schedule.total_episodes() * spec.env.max_episode_steps * spec.run.sac.updates_per_step;
+        let update_stride = most_updates.div_ceil(UPDATE_POINTS).max(1);
+        let mut run = Run { spec, manifest, episodes: vec![], updates: vec![], update_stride, missing: vec![] };
         match read_parquet(&dir.join("episodes.parquet")) {
             Ok(frame) => {
                 let episode = frame.column("episode")?.i64()?.into_no_null_iter().map(|v| v as usize);
@@ -165,7 +176,8 @@ fn read_runs(folder: &Path) -> anyhow::Result<(Vec<Run>, Vec<String>)> {
                 let int = |name: &str| -> anyhow::Result<Vec<usize>> { Ok(frame.column(name)?.i64()?.into_no_null_iter().map(|v| v as usize).collect()) };
                 let float = |name: &str| -> anyhow::Result<Vec<f64>> { Ok(frame.column(name)?.f64()?.into_no_null_iter().collect()) };
                 let (u, e, c1, c2, a) = (int("update")?, int("episode")?, float("critic_1_loss")?, float("critic_2_loss")?, float("actor_loss")?);
-                run.updates = (0..u.len()).map(|i| (u[i], e[i], c1[i], c2[i], a[i])).collect();
+                let (c1, c2, a) = (ema(&c1, alpha), ema(&c2, alpha), ema(&a, alpha));
+                run.updates = (0..u.len()).step_by(update_stride).map(|i| (u[i], e[i], c1[i], c2[i], a[i])).collect();
             }
             Ok(_) => {}
             Err(_) => run.missing.push("updates.parquet".into()),
@@ -325,8 +337,10 @@ where
     let losses: [(&str, fn(&UpdateRow) -> f64); 3] =
         [("critic 1 loss", |u| u.2), ("critic 2 loss", |u| u.3), ("actor loss", |u| u.4)];
     for (area, (name, pick)) in panels[1..].iter().zip(losses) {
-        let series: Vec<Vec<f64>> = runs.iter().map(|r| ema(&r.updates.iter().map(pick).collect::<Vec<_>>(), alpha)).collect();
-        let curve: Vec<(usize, (f64, f64, f64))> = across_seeds(&series).into_iter().enumerate().collect();
+        // Already smoothed when read; the seeds share the stride, so positions align.
+        let stride = runs[0].update_stride;
+        let series: Vec<Vec<f64>> = runs.iter().map(|r| r.updates.iter().map(pick).collect()).collect();
+        let curve: Vec<(usize, (f64, f64, f64))> = across_seeds(&series).into_iter().enumerate().map(|(i, v)| (i * stride, v)).collect();
         if curve.is_empty() {
             area.titled(&format!("{name}: no updates recorded"), ("sans-serif", 16))?;
             continue;
@@ -506,7 +520,7 @@ where
 /// `figures/`).
 pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<FiguresReport> {
     register_font();
-    let (runs, gaps) = read_runs(folder)?;
+    let (runs, gaps) = read_runs(folder, options.ema_alpha)?;
     let out = folder.join("figures");
     std::fs::create_dir_all(&out)?;
     let mut files = Vec::new();
