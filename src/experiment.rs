@@ -78,19 +78,6 @@ pub struct RunOptions {
     pub evaluation_episodes: usize,
 }
 
-/// Environment options without the task list (the grid sets it per run).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct EnvOptions {
-    max_episode_steps: usize,
-    terminate_on_tasks_completed: bool,
-    remove_task_when_completed: bool,
-    robot_noise_ratio: f64,
-    object_noise_ratio: f64,
-    gravity: [f64; 3],
-    observation: crate::env::kitchen::ObservationLayout,
-}
-
 /// One fully resolved run of the grid.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunSpec {
@@ -151,17 +138,11 @@ impl Experiment {
             }
         }
 
-        let preset_env = KitchenConfig::preset(raw.preset, vec![]);
-        let env_defaults = EnvOptions {
-            max_episode_steps: preset_env.max_episode_steps,
-            terminate_on_tasks_completed: preset_env.terminate_on_tasks_completed,
-            remove_task_when_completed: preset_env.remove_task_when_completed,
-            robot_noise_ratio: preset_env.robot_noise_ratio,
-            object_noise_ratio: preset_env.object_noise_ratio,
-            gravity: preset_env.gravity,
-            observation: preset_env.observation,
-        };
-        let env: EnvOptions = overlay(&env_defaults, &raw.env, "env").map_err(|(k, m)| fail(&k, m))?;
+        if raw.env.contains_key("tasks") {
+            return Err(fail("env.tasks", "the grid's tasks are set at the top level (`tasks = [...]`); remove this key".into()));
+        }
+        // The tasks stay empty here; the grid sets one per run.
+        let env: KitchenConfig = overlay(&KitchenConfig::preset(raw.preset, vec![]), &raw.env, "env").map_err(|(k, m)| fail(&k, m))?;
         let sac: SacConfig = overlay(&SacConfig::paper(), &raw.sac, "sac").map_err(|(k, m)| fail(&k, m))?;
         let run_defaults = RunOptions { mixing: Mixing::Split, checkpoint_every: 50, random_steps: 0, evaluate_every: 0, evaluation_episodes: 0 };
         let options: RunOptions = overlay(&run_defaults, &raw.run, "run").map_err(|(k, m)| fail(&k, m))?;
@@ -205,19 +186,10 @@ impl Experiment {
 
         let mut runs = Vec::new();
         for &task in &raw.tasks {
+            let env = KitchenConfig { tasks: vec![task], ..env.clone() };
+            env.validate().map_err(|e| fail(&format!("env.{}", e.key), format!("{} {}", e.value, e.expected)))?;
             for (method, schedule, method_sac) in &methods {
                 for &seed in &raw.seeds {
-                    let env = KitchenConfig {
-                        tasks: vec![task],
-                        max_episode_steps: env.max_episode_steps,
-                        terminate_on_tasks_completed: env.terminate_on_tasks_completed,
-                        remove_task_when_completed: env.remove_task_when_completed,
-                        robot_noise_ratio: env.robot_noise_ratio,
-                        object_noise_ratio: env.object_noise_ratio,
-                        gravity: env.gravity,
-                        observation: env.observation,
-                    };
-                    env.validate().map_err(|e| fail(&format!("env.{}", e.key), format!("{} {}", e.value, e.expected)))?;
                     let run = RunConfig {
                         sac: method_sac.clone(),
                         schedule: schedule.clone(),
@@ -228,7 +200,7 @@ impl Experiment {
                         seed,
                     };
                     let demos = method.uses_demonstrations().then(|| demos.clone()).flatten();
-                    runs.push(RunSpec { task, method: *method, seed, env, run, demos, checkpoint_every: options.checkpoint_every });
+                    runs.push(RunSpec { task, method: *method, seed, env: env.clone(), run, demos, checkpoint_every: options.checkpoint_every });
                 }
             }
         }

@@ -20,7 +20,7 @@
 //!
 //! Not for: parsing experiment files (see `crate::experiment`) or plotting.
 
-use std::collections::BTreeMap;
+use std::collections::BTreeSet;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -38,7 +38,7 @@ use crate::env::kitchen::{KitchenEnv, KitchenModel, Task};
 use crate::experiment::{Experiment, RunSpec};
 use crate::metrics::{self, records_frame, summarise_episodes, write_table};
 use crate::agent::UpdateInfo;
-use crate::run::{train_from, Checkpoint, EpisodeRecord, EvaluationRecord, RunOutcome, Sink, TrainState, UpdateRecord};
+use crate::run::{train_from, Checkpoint, EpisodeRecord, EvaluationRecord, MemorySink, RunOutcome, Sink, TrainState, UpdateRecord};
 
 pub const MANIFEST: &str = "manifest.json";
 pub const CONFIG: &str = "config.json";
@@ -172,17 +172,17 @@ pub fn dry_run(experiment: &Experiment, options: &SweepOptions) -> String {
         };
         out += &format!("  {:<45} {:>6} episodes, ≤ {:>8} env steps{state}\n", spec.label(), e, s);
     }
-    let mut sets: BTreeMap<(Task, String), ()> = BTreeMap::new();
+    let mut sets: BTreeSet<(Task, String)> = BTreeSet::new();
     for spec in &runs {
         if let Some(source) = &spec.demos {
-            sets.insert((spec.task, source.describe()), ());
+            sets.insert((spec.task, source.describe()));
         }
     }
     out += "demonstration sets:\n";
     if sets.is_empty() {
         out += "  none\n";
     }
-    for (task, description) in sets.keys() {
+    for (task, description) in &sets {
         let cached = runs.iter().find(|s| s.task == *task && s.demos.is_some()).and_then(|s| match &s.demos {
             Some(DemoSource::Scripted { episodes, seed }) => Some(options.cache.scripted_path(&s.env, *task, *episodes, *seed)),
             _ => None,
@@ -249,25 +249,42 @@ pub fn model_hash(dir: &Path) -> String {
 
 /// Records of a run, kept until it ends, with progress and checkpoints.
 struct RunSink {
-    episodes: Vec<EpisodeRecord>,
-    updates: Vec<UpdateRecord>,
-    evaluations: Vec<EvaluationRecord>,
-    outcome: Option<RunOutcome>,
+    records: MemorySink,
     progress: Progress,
     checkpoint_every: usize,
     dir: PathBuf,
 }
 
-/// The records of a checkpoint (update records as plain tuples: the binary format has no use
-/// for their flattened field names).
-#[derive(Serialize, Deserialize)]
+/// The records of a checkpoint, read back (update records as plain tuples: the binary format
+/// cannot hold their flattened fields).
+#[derive(Deserialize)]
 struct SavedRecords {
     episodes: Vec<EpisodeRecord>,
     updates: Vec<(usize, usize, usize, UpdateInfo)>,
     evaluations: Vec<EvaluationRecord>,
 }
 
-fn save_checkpoint(path: &Path, checkpoint: &Checkpoint<'_>, records: &SavedRecords) -> std::io::Result<()> {
+/// [`SavedRecords`] borrowed for writing (same fields, same order), so a checkpoint copies no
+/// episode or evaluation record.
+#[derive(Serialize)]
+struct SavingRecords<'a> {
+    episodes: &'a [EpisodeRecord],
+    updates: Vec<(usize, usize, usize, UpdateInfo)>,
+    evaluations: &'a [EvaluationRecord],
+}
+
+impl SavedRecords {
+    fn into_sink(self) -> MemorySink {
+        MemorySink {
+            episodes: self.episodes,
+            updates: self.updates.into_iter().map(|(update, episode, env_steps, info)| UpdateRecord { update, episode, env_steps, info }).collect(),
+            evaluations: self.evaluations,
+            outcome: None,
+        }
+    }
+}
+
+fn save_checkpoint(path: &Path, checkpoint: &Checkpoint<'_>, records: &SavingRecords<'_>) -> std::io::Result<()> {
     write_atomically(path, |w| {
         bincode::serde::encode_into_std_write((checkpoint, records), w, bincode::config::standard()).map(|_| ()).map_err(std::io::Error::other)
     })
@@ -282,25 +299,25 @@ fn load_checkpoint(path: &Path) -> Result<(TrainState, SavedRecords), String> {
 impl Sink for RunSink {
     fn episode(&mut self, record: &EpisodeRecord) {
         self.progress.episode(record);
-        self.episodes.push(record.clone());
+        self.records.episode(record);
     }
     fn update(&mut self, record: &UpdateRecord) {
-        self.updates.push(record.clone());
+        self.records.update(record);
     }
     fn evaluation(&mut self, record: &EvaluationRecord) {
-        self.evaluations.push(record.clone());
+        self.records.evaluation(record);
     }
     fn finished(&mut self, outcome: &RunOutcome) {
-        self.outcome = Some(outcome.clone());
+        self.records.finished(outcome);
     }
     fn wants_checkpoint(&self, episodes_done: usize) -> bool {
         self.checkpoint_every > 0 && episodes_done % self.checkpoint_every == 0
     }
     fn checkpoint(&mut self, checkpoint: &Checkpoint<'_>) {
-        let records = SavedRecords {
-            episodes: self.episodes.clone(),
-            updates: self.updates.iter().map(|u| (u.update, u.episode, u.env_steps, u.info)).collect(),
-            evaluations: self.evaluations.clone(),
+        let records = SavingRecords {
+            episodes: &self.records.episodes,
+            updates: self.records.updates.iter().map(|u| (u.update, u.episode, u.env_steps, u.info)).collect(),
+            evaluations: &self.records.evaluations,
         };
         // A checkpoint that cannot be written costs only a longer resume; the run goes on.
         if let Err(e) = save_checkpoint(&self.dir.join(CHECKPOINT), checkpoint, &records) {
@@ -472,10 +489,7 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
     }
     write_json(&dir.join(MANIFEST), &manifest)?;
     let mut sink = RunSink {
-        episodes: vec![],
-        updates: vec![],
-        evaluations: vec![],
-        outcome: None,
+        records: MemorySink::default(),
         progress,
         checkpoint_every: spec.checkpoint_every,
         dir: dir.to_path_buf(),
@@ -484,9 +498,7 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         eprintln!("{}: resuming from its checkpoint after episode {}", spec.label(), state.next_episode);
         sink.progress.bar.set_position(records.episodes.len() as u64);
         sink.progress.overall.inc(records.episodes.len() as u64);
-        sink.episodes = records.episodes;
-        sink.updates = records.updates.into_iter().map(|(update, episode, env_steps, info)| UpdateRecord { update, episode, env_steps, info }).collect();
-        sink.evaluations = records.evaluations;
+        sink.records = records.into_sink();
         state
     });
     let result = (|| -> anyhow::Result<RunOutcome> {
@@ -495,10 +507,11 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         let transitions: Vec<_> = demos.map(|set| set.transitions(spec.env.observation).collect()).unwrap_or_default();
         Ok(train_from(&mut env, &mut eval_env, &transitions, &spec.run, &mut sink, state)?)
     })();
-    write_records(dir, &sink)?;
-    manifest.episodes = sink.episodes.len();
-    manifest.env_steps = sink.episodes.last().map_or(0, |e| e.env_steps);
-    manifest.updates = sink.updates.len();
+    write_records(dir, &sink.records)?;
+    let records = &sink.records;
+    manifest.episodes = records.episodes.len();
+    manifest.env_steps = records.episodes.last().map_or(0, |e| e.env_steps);
+    manifest.updates = records.updates.len();
     manifest.wall_seconds = started.elapsed().as_secs_f64();
     manifest.ended = Some(now());
     match result {
@@ -522,7 +535,7 @@ const EPISODE_COLUMNS: [&str; 9] = ["episode", "episode_return", "success", "len
 const UPDATE_COLUMNS: [&str; 9] = ["update", "episode", "env_steps", "critic_1_loss", "critic_2_loss", "actor_loss", "alpha", "entropy", "mean_q"];
 const EVALUATION_COLUMNS: [&str; 5] = ["after_episode", "env_steps", "episodes", "mean_return", "success_rate"];
 
-fn write_records(dir: &Path, sink: &RunSink) -> anyhow::Result<()> {
+fn write_records(dir: &Path, sink: &MemorySink) -> anyhow::Result<()> {
     write_table(&mut records_frame(&sink.episodes, &EPISODE_COLUMNS)?, dir, "episodes")?;
     write_table(&mut records_frame(&sink.updates, &UPDATE_COLUMNS)?, dir, "updates")?;
     write_table(&mut records_frame(&sink.evaluations, &EVALUATION_COLUMNS)?, dir, "evaluations")?;

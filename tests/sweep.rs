@@ -221,10 +221,10 @@ fn a_run_killed_mid_way_continues_from_its_checkpoint() {
     let dir = scratch("long-killed");
     let mut child = sweep_command(&dir, LONG_RUN, &["--out", dir.join("results").to_str().unwrap()]).stderr(Stdio::null()).spawn().unwrap();
     let started = Instant::now();
-    // Kill after the checkpoint of episode 4 or later has been written, before the run ends.
+    // Kill once a checkpoint has been written (and a little later), before the run ends.
     loop {
-        let episodes_done = std::fs::metadata(run_dir(&dir).join("checkpoint.bin")).is_ok();
-        if episodes_done && started.elapsed() > Duration::from_millis(200) {
+        let checkpointed = std::fs::metadata(run_dir(&dir).join("checkpoint.bin")).is_ok();
+        if checkpointed && started.elapsed() > Duration::from_millis(200) {
             break;
         }
         assert!(started.elapsed() < Duration::from_secs(120), "no checkpoint in time");

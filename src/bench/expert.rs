@@ -14,13 +14,15 @@ use crate::env::Environment;
 pub struct ExpertRow {
     pub task: Task,
     pub preset: Preset,
-    /// `None` when the expert has no strategy for the task.
-    pub result: Option<(f64, f64)>,
+    /// Share of successful episodes.
+    pub success_rate: f64,
+    /// Mean length of the successful episodes (0 if none).
+    pub mean_length: f64,
     pub episodes: usize,
 }
 
 /// One episode; returns (success, length).
-fn episode(kitchen: &Arc<KitchenModel>, config: &KitchenConfig, task: Task, seed: u64) -> anyhow::Result<Option<(bool, usize)>> {
+fn episode(kitchen: &Arc<KitchenModel>, config: &KitchenConfig, task: Task, seed: u64) -> anyhow::Result<(bool, usize)> {
     let mut env = KitchenEnv::with_model(kitchen.clone(), config.clone())?;
     let mut expert = ScriptedExpert::new(&env, task)?;
     let (mut obs, _) = env.reset(Some(seed));
@@ -30,7 +32,7 @@ fn episode(kitchen: &Arc<KitchenModel>, config: &KitchenConfig, task: Task, seed
         let step = env.step(&action)?;
         obs = step.observation;
         if step.terminated || step.truncated {
-            return Ok(Some((env.is_success(&step.info), env.elapsed_steps())));
+            return Ok((env.is_success(&step.info), env.elapsed_steps()));
         }
     }
 }
@@ -42,17 +44,12 @@ pub fn run(tasks: &[Task], presets: &[Preset], episodes: usize) -> anyhow::Resul
         let kitchen = Arc::new(KitchenModel::load_default(base.gravity)?);
         for &task in tasks {
             let config = KitchenConfig { tasks: vec![task], ..base.clone() };
-            let results: Vec<Option<(bool, usize)>> =
+            let done: Vec<(bool, usize)> =
                 (0..episodes as u64).into_par_iter().map(|seed| episode(&kitchen, &config, task, seed)).collect::<anyhow::Result<_>>()?;
-            let result = if results.iter().any(Option::is_none) {
-                None
-            } else {
-                let done: Vec<(bool, usize)> = results.into_iter().flatten().collect();
-                let successes: Vec<usize> = done.iter().filter(|(s, _)| *s).map(|(_, l)| *l).collect();
-                let mean_length = if successes.is_empty() { 0.0 } else { successes.iter().sum::<usize>() as f64 / successes.len() as f64 };
-                Some((successes.len() as f64 / done.len() as f64, mean_length))
-            };
-            rows.push(ExpertRow { task, preset, result, episodes });
+            let successes: Vec<usize> = done.iter().filter(|(s, _)| *s).map(|(_, l)| *l).collect();
+            let mean_length = if successes.is_empty() { 0.0 } else { successes.iter().sum::<usize>() as f64 / successes.len() as f64 };
+            let success_rate = successes.len() as f64 / done.len().max(1) as f64;
+            rows.push(ExpertRow { task, preset, success_rate, mean_length, episodes });
         }
     }
     Ok(rows)
@@ -62,12 +59,7 @@ pub fn format_report(rows: &[ExpertRow]) -> String {
     let mut out = String::from("task            preset     episodes  success  mean length of successes\n");
     for row in rows {
         let preset = format!("{:?}", row.preset).to_lowercase();
-        match row.result {
-            Some((rate, length)) => {
-                out += &format!("{:<15} {:<10} {:>8}  {:>6.1} %  {:>8.1}\n", row.task.name(), preset, row.episodes, 100.0 * rate, length)
-            }
-            None => out += &format!("{:<15} {:<10} {:>8}  no strategy yet\n", row.task.name(), preset, row.episodes),
-        }
+        out += &format!("{:<15} {:<10} {:>8}  {:>6.1} %  {:>8.1}\n", row.task.name(), preset, row.episodes, 100.0 * row.success_rate, row.mean_length);
     }
     out
 }

@@ -15,8 +15,8 @@ use rayon::prelude::*;
 
 use super::generate::{demo_config, episode_seed};
 use super::minari::Reader;
-use super::replay::replay;
-use super::set::{DemonstrationSet, Episode, Provenance};
+use super::replay::{completed_set, replay};
+use super::set::{DemonstrationSet, Episode};
 use super::DemoError;
 use crate::env::kitchen::{KitchenConfig, KitchenModel, Task, ROBOT_DOFS};
 
@@ -58,19 +58,6 @@ pub fn read(path: &Path, kitchen: &Arc<KitchenModel>, base: &KitchenConfig, task
         })
         .collect::<anyhow::Result<_>>()
         .map_err(|e| DemoError::new(path, None, format!("replaying its actions failed: {e}")))?;
-    let total = replayed.len();
-    let kept: Vec<Episode> = replayed.into_iter().filter(Episode::is_success).collect();
-    if kept.is_empty() {
-        return Err(DemoError::new(path, None, format!("none of its {total} episodes completes the task {task} when replayed")));
-    }
-    let provenance = Provenance {
-        source: "d4rl".into(),
-        synthetic: false,
-        task,
-        generator: format!("D4RL file {}, actions replayed", path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default()),
-        seed: Some(seed),
-        origin: Some(path.display().to_string()),
-        notes: vec![format!("{} of {total} episodes complete {task} when replayed; the others were dropped", kept.len())],
-    };
-    DemonstrationSet::new(task, provenance, kept).map_err(|e| DemoError::invalid(path, e))
+    let generator = format!("D4RL file {}, actions replayed", path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default());
+    completed_set(path, task, seed, replayed, "d4rl", generator, "episodes")
 }

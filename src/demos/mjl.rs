@@ -16,8 +16,8 @@ use std::sync::Arc;
 use rayon::prelude::*;
 
 use super::generate::{demo_config, episode_seed};
-use super::replay::replay;
-use super::set::{DemonstrationSet, Episode, Provenance};
+use super::replay::{completed_set, replay};
+use super::set::{DemonstrationSet, Episode};
 use super::DemoError;
 use crate::env::kitchen::{KitchenConfig, KitchenModel, Task, FRAME_SKIP, ROBOT_DOFS};
 
@@ -174,21 +174,7 @@ pub fn read(path: &Path, kitchen: &Arc<KitchenModel>, base: &KitchenConfig, task
             .map_err(|e| DemoError::new(file, None, format!("replaying it failed: {e}")))
         })
         .collect::<Result<_, _>>()?;
-    let total = episodes.len();
-    let kept: Vec<Episode> = episodes.into_iter().filter(Episode::is_success).collect();
-    if kept.is_empty() {
-        return Err(DemoError::new(path, None, format!("none of its {total} logs completes the task {task} when replayed")));
-    }
-    let provenance = Provenance {
-        source: "mjl".into(),
-        synthetic: false,
-        task,
-        generator: "Relay Policy Learning logs, controls replayed".into(),
-        seed: Some(seed),
-        origin: Some(path.display().to_string()),
-        notes: vec![format!("{} of {total} logs complete {task} when replayed; the others were dropped", kept.len())],
-    };
-    DemonstrationSet::new(task, provenance, kept).map_err(|e| DemoError::invalid(path, e))
+    completed_set(path, task, seed, episodes, "mjl", "Relay Policy Learning logs, controls replayed".into(), "logs")
 }
 
 #[cfg(test)]

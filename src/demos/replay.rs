@@ -5,7 +5,11 @@
 
 use std::sync::Arc;
 
-use super::set::Episode;
+use std::path::Path;
+
+use super::set::{DemonstrationSet, Episode, Provenance};
+use super::DemoError;
+use crate::env::kitchen::Task;
 use crate::env::kitchen::{KitchenConfig, KitchenEnv, KitchenModel, ROBOT_DOFS};
 use crate::env::Environment;
 
@@ -42,4 +46,28 @@ pub(super) fn replay(
         }
     }
     Ok(episode)
+}
+
+/// The replayed episodes of the file or folder `path` that complete `task`, as a set; the others
+/// are dropped (and counted in the provenance). `unit` names what one episode came from.
+pub(super) fn completed_set(path: &Path, task: Task, seed: u64, replayed: Vec<Episode>, source: &str, generator: String, unit: &str) -> Result<DemonstrationSet, DemoError> {
+    let total = replayed.len();
+    let kept: Vec<Episode> = replayed.into_iter().filter(Episode::is_success).collect();
+    if kept.is_empty() {
+        return Err(DemoError::new(
+            path,
+            None,
+            format!("none of its {total} {unit} completes the task {task} when replayed; is {task} a task these demonstrations perform?"),
+        ));
+    }
+    let provenance = Provenance {
+        source: source.into(),
+        synthetic: false,
+        task,
+        generator,
+        seed: Some(seed),
+        origin: Some(path.display().to_string()),
+        notes: vec![format!("{} of {total} {unit} complete {task} when replayed; the others were dropped", kept.len())],
+    };
+    DemonstrationSet::new(task, provenance, kept).map_err(|e| DemoError::invalid(path, e))
 }

@@ -163,6 +163,8 @@ impl Cache {
                 return Err(DemoError::io(&folder, e));
             }
         }
+        // Read back rather than returned as made: a first and a later run then get the very
+        // same set (provenance included), and a file that does not round-trip fails here.
         let stored = minari::read(&folder, task, Selection::AsStored)?;
         Ok((stored, CacheOutcome::Generated))
     }

@@ -35,6 +35,16 @@ pub const INIT_QPOS: [f64; 30] = [
     3.50383255e-01, 1.61944683e00, 1.00618764e00, 4.06395120e-03, -6.62095997e-03, -2.68278933e-04,
 ];
 
+/// A state given from outside (a log, a test) must be finite before MuJoCo sees it.
+fn check_state_finite(qpos: &[f64], qvel: &[f64]) -> Result<(), EnvError> {
+    for (what, values) in [("qpos", qpos), ("qvel", qvel)] {
+        if let Some(index) = values.iter().position(|v| !v.is_finite()) {
+            return Err(EnvError::StateNotFinite { what, index, value: values[index] });
+        }
+    }
+    Ok(())
+}
+
 /// Task bookkeeping after a reset or step (the reference's `info` dict).
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct KitchenInfo {
@@ -130,22 +140,14 @@ impl KitchenEnv {
     /// Sets the simulation state (as `MujocoEnv.set_state`): qpos and qvel, then `mj_forward`.
     /// The last noisy robot observation, which the next action integrates from, is kept.
     pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), EnvError> {
-        for (what, values) in [("qpos", qpos), ("qvel", qvel)] {
-            if let Some(index) = values.iter().position(|v| !v.is_finite()) {
-                return Err(EnvError::StateNotFinite { what, index, value: values[index] });
-            }
-        }
+        check_state_finite(qpos, qvel)?;
         Ok(self.data.set_state(qpos, qvel)?)
     }
 
     /// A reset that starts the episode from `qpos`, `qvel` instead of `INIT_QPOS`: for replaying
     /// a log recorded from another start. Random streams behave as in [`Environment::reset`].
     pub fn reset_to_state(&mut self, seed: Option<u64>, qpos: &[f64], qvel: &[f64]) -> Result<(Vec<f64>, KitchenInfo), EnvError> {
-        for (what, values) in [("qpos", qpos), ("qvel", qvel)] {
-            if let Some(index) = values.iter().position(|v| !v.is_finite()) {
-                return Err(EnvError::StateNotFinite { what, index, value: values[index] });
-            }
-        }
+        check_state_finite(qpos, qvel)?;
         self.start_episode(seed, qpos, qvel)
     }
 
