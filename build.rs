@@ -24,7 +24,27 @@ fn main() {
     #[cfg(feature = "regenerate-bindings")]
     regenerate_bindings();
 
+    build_onednn_shim();
+
     embed_git_commit();
+}
+
+/// The C face of oneDNN's matmul (`src/onednn/shim.c`), compiled against the installed headers
+/// (Debian's `libdnnl-dev`), and the library itself with its OpenMP runtime.
+fn build_onednn_shim() {
+    println!("cargo:rerun-if-changed=src/onednn/shim.c");
+    println!("cargo:rerun-if-env-changed=DNNL_INCLUDE_DIR");
+    if !std::path::Path::new("/usr/include/dnnl.h").exists() && std::env::var_os("DNNL_INCLUDE_DIR").is_none() {
+        panic!("oneDNN's headers are missing (/usr/include/dnnl.h): run scripts/setup.sh, which installs Debian's libdnnl-dev");
+    }
+    let mut build = cc::Build::new();
+    build.file("src/onednn/shim.c").flag("-fopenmp").opt_level(2);
+    if let Some(dir) = std::env::var_os("DNNL_INCLUDE_DIR") {
+        build.include(dir);
+    }
+    build.compile("kitchen_sac_onednn_shim");
+    println!("cargo:rustc-link-lib=dylib=dnnl");
+    println!("cargo:rustc-link-lib=dylib=gomp");
 }
 
 /// The commit the binary is built from, for run manifests (`unknown` outside a git checkout).

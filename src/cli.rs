@@ -196,6 +196,24 @@ enum BenchCommand {
         /// Observation size (63: a two-joint task with the paper's goal observation).
         #[arg(long, default_value_t = 63)]
         obs: usize,
+        /// Arithmetic of the matrix products.
+        #[arg(long, value_enum, default_value = "f32")]
+        precision: PrecisionArg,
+    },
+    /// The paper's training loop end to end (paper preset, microwave, 512×2, batch 64, 4 updates
+    /// per env step, every timed step updating): env steps/s and where the time goes, for one run
+    /// on every core and for one run per core side by side.
+    Train {
+        /// Timed env steps per run.
+        #[arg(long, default_value_t = 200)]
+        steps: usize,
+        /// Layouts to measure: `one` (one run, a pool of every core), `side-by-side` (one run
+        /// per core, one thread each).
+        #[arg(long, value_delimiter = ',', default_value = "one,side-by-side")]
+        layouts: Vec<TrainLayout>,
+        /// Arithmetic of the matrix products.
+        #[arg(long, value_enum, default_value = "f32")]
+        precision: PrecisionArg,
     },
     /// The scripted expert's success rate and mean length per task and preset.
     Expert {
@@ -215,6 +233,27 @@ enum BenchCommand {
         #[arg(long, value_delimiter = ',', default_value = "0,1,2,3,4")]
         seeds: Vec<u64>,
     },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum PrecisionArg {
+    F32,
+    Bf16,
+}
+
+impl PrecisionArg {
+    fn precision(self) -> kitchen_sac::agent::Precision {
+        match self {
+            PrecisionArg::F32 => kitchen_sac::agent::Precision::F32,
+            PrecisionArg::Bf16 => kitchen_sac::agent::Precision::Bf16,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum TrainLayout {
+    One,
+    SideBySide,
 }
 
 /// Marks the child process of `bench update` that measures one thread count.
@@ -320,11 +359,17 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             print!("{}", bench::env::format_report(&rows, control));
             Ok(ExitCode::SUCCESS)
         }
-        Command::Bench { command: BenchCommand::Update { updates, threads, obs } } => {
-            let config = kitchen_sac::agent::SacConfig::paper();
+        Command::Bench { command: BenchCommand::Update { updates, threads, obs, precision } } => {
+            let config = kitchen_sac::agent::SacConfig { precision: precision.precision(), ..kitchen_sac::agent::SacConfig::paper() };
             let in_child = std::env::var_os(UPDATE_BENCH_CHILD).is_some();
             if !in_child {
-                println!("threads  updates/s  GFLOP/s  (hidden {:?}, batch {}, obs {obs}, act 9)", config.hidden, config.batch_size);
+                println!(
+                    "threads  updates/s  GFLOP/s  (hidden {:?}, batch {}, obs {obs}, act 9, {}, oneDNN {})",
+                    config.hidden,
+                    config.batch_size,
+                    config.precision.name(),
+                    kitchen_sac::onednn::version()
+                );
             }
             for n in threads {
                 if in_child {
@@ -336,11 +381,36 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 // starts, so each thread count runs in a process of its own.
                 let status = std::process::Command::new(std::env::current_exe()?)
                     .args(["bench", "update", "--updates", &updates.to_string(), "--threads", &n.to_string(), "--obs", &obs.to_string()])
+                    .args(["--precision", config.precision.name()])
                     .env("RAYON_NUM_THREADS", n.to_string())
                     .env(UPDATE_BENCH_CHILD, "1")
                     .status()?;
                 anyhow::ensure!(status.success(), "the {n}-thread measurement failed");
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Bench { command: BenchCommand::Train { steps, layouts, precision } } => {
+            anyhow::ensure!(steps >= 2, "--steps must be at least 2");
+            let sac = kitchen_sac::agent::SacConfig { precision: precision.precision(), ..kitchen_sac::agent::SacConfig::paper() };
+            let kitchen = Arc::new(KitchenModel::load_default([0.0, 0.0, -1.0]).context("loading the kitchen model")?);
+            let cores = kitchen_sac::sweep::available_cores();
+            eprintln!(
+                "MuJoCo {}; paper preset, microwave, hidden {:?}, batch {}, {} updates per env step, {} products; {steps} timed env steps per run; {cores} cores",
+                kitchen_sac::sim::library_version_string(),
+                sac.hidden,
+                sac.batch_size,
+                sac.updates_per_step,
+                sac.precision.name()
+            );
+            let mut results = Vec::new();
+            for layout in layouts {
+                let (name, runs) = match layout {
+                    TrainLayout::One => (format!("one run, {cores} threads"), vec![bench::train::run_one(kitchen.clone(), &sac, steps, cores)?]),
+                    TrainLayout::SideBySide => (format!("{cores} runs side by side, 1 thread each"), bench::train::run_side_by_side(kitchen.clone(), &sac, steps, cores, 1)?),
+                };
+                results.push((name, runs));
+            }
+            print!("{}", bench::train::format_report(&results));
             Ok(ExitCode::SUCCESS)
         }
         Command::Bench { command: BenchCommand::Expert { tasks, presets, episodes } } => {

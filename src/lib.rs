@@ -3,7 +3,9 @@
 //!
 //! The modules follow the data flow, and nothing flows backwards:
 //!
-//! - [`sim`]: the MuJoCo wrapper (FFI; all `unsafe` code of the crate lives here);
+//! - [`sim`]: the MuJoCo wrapper (FFI);
+//! - [`onednn`]: oneDNN's matrix multiply for the networks (FFI; with [`sim`], the only
+//!   modules with `unsafe` code);
 //! - [`assets`]: where the kitchen model files are;
 //! - [`env`]: the environment interface and FrankaKitchen-v1;
 //! - [`rollout`]: replaying a list of actions through an environment into a trace;
@@ -31,6 +33,7 @@ pub mod experiment;
 pub mod figures;
 pub mod method;
 pub mod metrics;
+pub mod onednn;
 pub mod rollout;
 pub mod run;
 pub mod schedule;

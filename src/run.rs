@@ -156,6 +156,64 @@ pub enum RunError {
     Tensor(#[from] candle_core::Error),
 }
 
+/// The stages of a training step whose time [`Profile`] adds up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// The environment's step (MuJoCo and the wrapper around it).
+    Physics,
+    /// Gradient updates (critics, actor, α, target).
+    Updates,
+    /// Drawing mini-batches from the replay buffer.
+    Sampling,
+    /// The policy choosing the next action.
+    Acting,
+    /// Storing the transition and handing records to the sink.
+    Records,
+}
+
+impl Stage {
+    pub const ALL: [Stage; 5] = [Stage::Physics, Stage::Updates, Stage::Sampling, Stage::Acting, Stage::Records];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Physics => "physics",
+            Stage::Updates => "updates",
+            Stage::Sampling => "buffer sampling",
+            Stage::Acting => "acting",
+            Stage::Records => "records",
+        }
+    }
+}
+
+/// Where a run's time goes, stage by stage (`bench train`). Disabled, it reads no clock.
+#[derive(Debug, Clone, Default)]
+pub struct Profile {
+    enabled: bool,
+    seconds: [f64; 5],
+}
+
+impl Profile {
+    /// A profile that measures.
+    pub fn enabled() -> Profile {
+        Profile { enabled: true, seconds: [0.0; 5] }
+    }
+
+    /// Seconds spent in `stage` so far.
+    pub fn seconds(&self, stage: Stage) -> f64 {
+        self.seconds[stage as usize]
+    }
+
+    fn time<T>(&mut self, stage: Stage, work: impl FnOnce() -> T) -> T {
+        if !self.enabled {
+            return work();
+        }
+        let start = Instant::now();
+        let out = work();
+        self.seconds[stage as usize] += start.elapsed().as_secs_f64();
+        out
+    }
+}
+
 /// Runs the deterministic policy for `episodes` episodes on `env`.
 pub fn evaluate<E: Environment>(agent: &Sac, env: &mut E, episodes: usize, seed: u64) -> Result<(f64, f64), RunError> {
     let (mut total_return, mut successes) = (0.0, 0usize);
@@ -196,6 +254,19 @@ pub fn train_from<E: Environment>(
     config: &RunConfig,
     sink: &mut dyn Sink,
     resume: Option<TrainState>,
+) -> Result<RunOutcome, RunError> {
+    train_profiled(env, eval_env, demonstrations, config, sink, resume, &mut Profile::default())
+}
+
+/// [`train_from`], adding the time of each stage of the training steps to `profile`.
+pub fn train_profiled<E: Environment>(
+    env: &mut E,
+    eval_env: &mut E,
+    demonstrations: &[Transition<'_>],
+    config: &RunConfig,
+    sink: &mut dyn Sink,
+    resume: Option<TrainState>,
+    profile: &mut Profile,
 ) -> Result<RunOutcome, RunError> {
     config.sac.validate().map_err(|e| RunError::Config(e.to_string()))?;
     config.schedule.validate("schedule").map_err(|e| RunError::Config(e.to_string()))?;
@@ -244,9 +315,9 @@ pub fn train_from<E: Environment>(
             // Updates come before each env step, once the buffer holds enough (the paper's order).
             if buffer.len() > sac.warmup_transitions && buffer.can_sample(sac.batch_size, expert_ratio) {
                 for _ in 0..sac.updates_per_step {
-                    let batch = buffer.sample(sac.batch_size, expert_ratio, &mut sampling_rng)?;
-                    let info = agent.update(&batch)?;
-                    sink.update(&UpdateRecord { update: updates, episode, env_steps, info });
+                    let batch = profile.time(Stage::Sampling, || buffer.sample(sac.batch_size, expert_ratio, &mut sampling_rng))?;
+                    let info = profile.time(Stage::Updates, || agent.update(&batch))?;
+                    profile.time(Stage::Records, || sink.update(&UpdateRecord { update: updates, episode, env_steps, info }));
                     updates += 1;
                     if !info.is_finite() {
                         let outcome = RunOutcome::Diverged { episode, update: updates - 1 };
@@ -255,18 +326,20 @@ pub fn train_from<E: Environment>(
                     }
                 }
             }
-            let action = if env_steps < config.random_steps { agent.random_action() } else { agent.act(&obs)? };
-            let step = env.step(&action)?;
+            let action = profile.time(Stage::Acting, || if env_steps < config.random_steps { Ok(agent.random_action()) } else { agent.act(&obs) })?;
+            let step = profile.time(Stage::Physics, || env.step(&action))?;
             env_steps += 1;
             length += 1;
             episode_return += step.reward;
             // Only a true termination stops bootstrapping; the time limit does not.
-            buffer.add(&Transition {
-                observation: &obs,
-                action: &action,
-                reward: step.reward,
-                next_observation: &step.observation,
-                terminated: step.terminated,
+            profile.time(Stage::Records, || {
+                buffer.add(&Transition {
+                    observation: &obs,
+                    action: &action,
+                    reward: step.reward,
+                    next_observation: &step.observation,
+                    terminated: step.terminated,
+                })
             })?;
             obs = step.observation;
             if step.terminated || step.truncated {

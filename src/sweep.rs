@@ -2,11 +2,11 @@
 //! pool, each writing its records, resolved configuration and manifest under
 //! `<out>/<sweep>/<task>/<method>/seed-<k>/`, then the summary of every run found there.
 //!
-//! - Threads: `--jobs` runs at a time (default: one per core); each run's candle matrix
-//!   multiplies get `cores / jobs` threads (at least 1), set through `RAYON_NUM_THREADS`, which
-//!   candle reads. Measured on this 2-core machine (4 kitchen runs, 64×64 networks): two runs
-//!   with one thread each make 123–138 env steps/s, one run at a time with two threads 79–91;
-//!   the environment step is single-threaded, so runs side by side use the cores better.
+//! - Threads: at most `--jobs` runs at a time (default: one per core), never more than the runs
+//!   left; each run gets a rayon pool of its own with the cores shared among the runs that can
+//!   run now ([`threads_per_run`]), so a grid smaller than the machine, or its last runs, use
+//!   the spare cores for their matrix multiplies and twin critics. The count is in each run's
+//!   manifest.
 //! - A run's `manifest.json` is written when it starts (`running`) and rewritten when it ends
 //!   (`done`, `diverged` or `failed` with the reason); every file is written atomically.
 //! - Every `checkpoint_every` episodes (`[run]`, default 50) a run saves `checkpoint.bin`:
@@ -23,11 +23,11 @@
 use std::collections::BTreeSet;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
@@ -74,6 +74,9 @@ pub struct Manifest {
     pub env_steps: usize,
     pub updates: usize,
     pub wall_seconds: f64,
+    /// Threads of the run's own pool (0 in manifests written before they were recorded).
+    #[serde(default)]
+    pub threads: usize,
 }
 
 /// The demonstrations a run learned from.
@@ -120,6 +123,13 @@ pub fn available_cores() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
+/// Threads for a run that starts while `unfinished` runs of the sweep have not ended (itself
+/// included) and at most `workers` run at once: the cores shared among the runs that can run
+/// now, at least one each.
+pub fn threads_per_run(cores: usize, workers: usize, unfinished: usize) -> usize {
+    (cores / workers.min(unfinished).max(1)).max(1)
+}
+
 /// What a sweep did.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepReport {
@@ -157,7 +167,9 @@ pub fn dry_run(experiment: &Experiment, options: &SweepOptions) -> String {
     if let Some((i, n)) = options.shard {
         out += &format!("shard {i}/{n}: {} of {} runs\n", runs.len(), experiment.runs.len());
     }
-    out += &format!("{} runs, {} at a time:\n", runs.len(), options.jobs);
+    let workers = options.jobs.clamp(1, runs.len().max(1));
+    let threads = threads_per_run(available_cores(), workers, runs.len());
+    out += &format!("{} runs, {workers} at a time, {threads} thread(s) each:\n", runs.len());
     let (mut episodes, mut steps, mut updates) = (0usize, 0usize, 0usize);
     for spec in &runs {
         let e = spec.run.schedule.total_episodes();
@@ -380,40 +392,57 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
     }
     let model_hash = todo.first().map(|s| model_hash(model_for(s.env.gravity).model_dir())).unwrap_or_default();
 
-    let threads_per_run = (available_cores() / options.jobs.max(1)).max(1);
-    // Candle sizes its matrix-multiply parallelism from this variable on every call.
-    std::env::set_var("RAYON_NUM_THREADS", threads_per_run.to_string());
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(options.jobs.max(1)).build()?;
-
+    let cores = available_cores();
+    let workers = options.jobs.clamp(1, todo.len().max(1));
     let bars = MultiProgress::with_draw_target(if options.progress_bars { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() });
     let total_episodes: usize = todo.iter().map(|s| s.run.schedule.total_episodes()).sum();
     let overall = bars.add(ProgressBar::new(total_episodes as u64));
     overall.set_style(ProgressStyle::with_template("sweep {bar:30} {pos}/{len} episodes, {elapsed} elapsed, ETA {eta}").expect("template"));
     let failed = Mutex::new(Vec::new());
     let env_steps = Mutex::new(0usize);
-    pool.install(|| {
-        todo.par_iter().for_each(|spec| {
-            let dir = folder.join(spec.relative_dir());
-            let demos = spec.demos.as_ref().and_then(|source| sets.iter().find(|(t, s, _)| *t == spec.task && s == source).map(|(_, _, set)| set.clone()));
-            let bar = bars.add(ProgressBar::new(spec.run.schedule.total_episodes() as u64));
-            bar.set_style(ProgressStyle::with_template("{prefix:40} {bar:30} {pos}/{len} episodes {elapsed}").expect("template"));
-            bar.set_prefix(spec.label());
-            let progress = Progress { bar: bar.clone(), overall: overall.clone(), label: spec.label(), total: spec.run.schedule.total_episodes(), plain: !options.progress_bars };
-            let context = RunContext { resume: !options.fresh, sweep: &experiment.name, model: model_for(spec.env.gravity), model_hash: &model_hash };
-            match run_one(spec, &dir, demos.as_deref(), &context, progress) {
-                Ok(manifest) => {
-                    *env_steps.lock().expect("not poisoned") += manifest.env_steps;
-                    if manifest.status == RunStatus::Failed {
-                        failed.lock().expect("not poisoned").push(format!("{}: {}", spec.label(), manifest.reason.unwrap_or_default()));
-                    }
-                    if !options.progress_bars {
-                        eprintln!("{}: {:?} after {} episodes, {:.0} s", spec.label(), manifest.status, manifest.episodes, manifest.wall_seconds);
-                    }
+    let (next_run, ended_runs) = (AtomicUsize::new(0), AtomicUsize::new(0));
+    let run_next = |index: usize| -> anyhow::Result<()> {
+        let spec = todo[index];
+        // The cores are shared among the runs still to end, so a grid smaller than the
+        // machine (or its last runs) gets the spare cores.
+        let threads = threads_per_run(cores, workers, todo.len() - ended_runs.load(Ordering::SeqCst));
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).thread_name(move |i| format!("run-{index}-{i}")).build()?;
+        let dir = folder.join(spec.relative_dir());
+        let demos = spec.demos.as_ref().and_then(|source| sets.iter().find(|(t, s, _)| *t == spec.task && s == source).map(|(_, _, set)| set.clone()));
+        let bar = bars.add(ProgressBar::new(spec.run.schedule.total_episodes() as u64));
+        bar.set_style(ProgressStyle::with_template("{prefix:40} {bar:30} {pos}/{len} episodes {elapsed}").expect("template"));
+        bar.set_prefix(spec.label());
+        let progress = Progress { bar: bar.clone(), overall: overall.clone(), label: spec.label(), total: spec.run.schedule.total_episodes(), plain: !options.progress_bars };
+        let context = RunContext { resume: !options.fresh, sweep: &experiment.name, model: model_for(spec.env.gravity), model_hash: &model_hash, threads };
+        // The run's matrix multiplies and twin critics split across its own pool.
+        match pool.install(|| run_one(spec, &dir, demos.as_deref(), &context, progress)) {
+            Ok(manifest) => {
+                *env_steps.lock().expect("not poisoned") += manifest.env_steps;
+                if manifest.status == RunStatus::Failed {
+                    failed.lock().expect("not poisoned").push(format!("{}: {}", spec.label(), manifest.reason.unwrap_or_default()));
                 }
-                Err(e) => failed.lock().expect("not poisoned").push(format!("{}: {e:#}", spec.label())),
+                if !options.progress_bars {
+                    eprintln!("{}: {:?} after {} episodes, {:.0} s", spec.label(), manifest.status, manifest.episodes, manifest.wall_seconds);
+                }
             }
-            bar.finish_and_clear();
-        })
+            Err(e) => failed.lock().expect("not poisoned").push(format!("{}: {e:#}", spec.label())),
+        }
+        bar.finish_and_clear();
+        Ok(())
+    };
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|| loop {
+                let index = next_run.fetch_add(1, Ordering::SeqCst);
+                if index >= todo.len() {
+                    break;
+                }
+                if let Err(e) = run_next(index) {
+                    failed.lock().expect("not poisoned").push(format!("{}: {e:#}", todo[index].label()));
+                }
+                ended_runs.fetch_add(1, Ordering::SeqCst);
+            });
+        }
     });
     overall.finish_and_clear();
     let summary = write_summary(&folder)?;
@@ -434,6 +463,8 @@ struct RunContext<'a> {
     sweep: &'a str,
     model: Arc<KitchenModel>,
     model_hash: &'a str,
+    /// Threads of the run's own pool (its matrix multiplies and twin critics).
+    threads: usize,
 }
 
 /// One run into `dir`: manifest `running`, train, tables, config, manifest with the outcome. A
@@ -483,6 +514,7 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         env_steps: 0,
         updates: 0,
         wall_seconds: 0.0,
+        threads: context.threads,
     };
     if let (Some(previous), true) = (read_manifest(dir), resume.is_some()) {
         manifest.started = previous.started;

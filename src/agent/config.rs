@@ -13,6 +13,27 @@ pub enum Alpha {
     Auto { initial: f64, learning_rate: f64 },
 }
 
+/// The arithmetic of the networks' matrix products.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// f32 products (AVX-512).
+    #[default]
+    F32,
+    /// bf16 inputs with f32 accumulation on the AMX units; master weights, Adam's moments,
+    /// losses and every element-wise step stay f32. Needs a CPU with AMX-BF16.
+    Bf16,
+}
+
+impl Precision {
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::F32 => "f32",
+            Precision::Bf16 => "bf16",
+        }
+    }
+}
+
 /// Every value of the method. Field docs are the meaning; [`SacConfig::paper`] the paper's code.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -40,6 +61,9 @@ pub struct SacConfig {
     pub alpha: Alpha,
     /// The actor's log-std is clamped to this range.
     pub log_std_bounds: [f64; 2],
+    /// The networks' matrix products: `"f32"` (the default) or `"bf16"` (AMX).
+    #[serde(default)]
+    pub precision: Precision,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -68,6 +92,7 @@ impl SacConfig {
             augmentation_scale: 0.1,
             alpha: Alpha::Fixed { value: 0.1 },
             log_std_bounds: [-20.0, 2.0],
+            precision: Precision::F32,
         }
     }
 

@@ -1,16 +1,19 @@
-//! Fused element-wise kernels as candle in-place ops: one pass over memory where chains of
-//! tensor operations would make eight (Adam) or three (soft update). The update is
-//! compute-bound only once these passes are gone; they split across the rayon pool for large
-//! tensors, and stay deterministic (each element is computed the same way whatever the split).
+//! Fused element-wise kernels on candle tensors: one pass over memory where chains of tensor
+//! operations would make several (Adam: eight; the policy's squashed Gaussian: a dozen), and
+//! no allocation, so an update runs in buffers made once.
+//!
+//! [`apply`] is the bridge: it runs a plain-Rust kernel on a tensor's f32 elements in place
+//! (a candle in-place op) with other tensors' elements to read. Kernels are deterministic:
+//! each element is computed the same way whatever the thread.
+//!
+//! Not for: matrix products (see `matmul`), or what the kernels mean in SAC (see `networks`
+//! and `sac`, which call them).
 
-use candle_core::{bail, CpuStorage, CustomOp1, InplaceOp2, Layout, Result, Shape};
-use rayon::prelude::*;
+use candle_core::{bail, CpuStorage, InplaceOp1, Layout, Result, Storage, Tensor};
+use half::bf16;
+use multiversion::multiversion;
 
-/// Below this many elements a kernel runs on the calling thread.
-const PARALLEL_THRESHOLD: usize = 1 << 15;
-const CHUNK: usize = 1 << 13;
-
-fn f32_slice<'a>(storage: &'a CpuStorage, layout: &Layout, what: &str) -> Result<&'a [f32]> {
+fn contiguous_f32<'a>(storage: &'a CpuStorage, layout: &Layout, what: &str) -> Result<&'a [f32]> {
     let (start, end) = layout.contiguous_offsets().ok_or_else(|| candle_core::Error::Msg(format!("{what}: not contiguous")))?;
     match storage {
         CpuStorage::F32(values) => Ok(&values[start..end]),
@@ -18,7 +21,7 @@ fn f32_slice<'a>(storage: &'a CpuStorage, layout: &Layout, what: &str) -> Result
     }
 }
 
-fn f32_slice_mut<'a>(storage: &'a mut CpuStorage, layout: &Layout, what: &str) -> Result<&'a mut [f32]> {
+fn contiguous_f32_mut<'a>(storage: &'a mut CpuStorage, layout: &Layout, what: &str) -> Result<&'a mut [f32]> {
     let (start, end) = layout.contiguous_offsets().ok_or_else(|| candle_core::Error::Msg(format!("{what}: not contiguous")))?;
     match storage {
         CpuStorage::F32(values) => Ok(&mut values[start..end]),
@@ -26,9 +29,99 @@ fn f32_slice_mut<'a>(storage: &'a mut CpuStorage, layout: &Layout, what: &str) -
     }
 }
 
+/// The address of a tensor's storage, to refuse a kernel whose output is also an input (the
+/// output is locked for writing while the inputs are read).
+fn storage_address(tensor: &Tensor) -> usize {
+    let (storage, _) = tensor.storage_and_layout();
+    match &*storage {
+        Storage::Cpu(CpuStorage::F32(values)) => values.as_ptr() as usize,
+        Storage::Cpu(CpuStorage::BF16(values)) => values.as_ptr() as usize,
+        _ => 0,
+    }
+}
+
+struct Apply<'a, F> {
+    name: &'static str,
+    inputs: &'a [&'a Tensor],
+    kernel: F,
+}
+
+impl<F> InplaceOp1 for Apply<'_, F>
+where
+    F: Fn(&mut [f32], &[&[f32]]) -> Result<()>,
+{
+    fn name(&self) -> &'static str {
+        self.name
+    }
+
+    fn cpu_fwd(&self, storage: &mut CpuStorage, layout: &Layout) -> Result<()> {
+        let guards: Vec<_> = self.inputs.iter().map(|t| t.storage_and_layout()).collect();
+        let mut inputs = Vec::with_capacity(guards.len());
+        for (guard, layout) in &guards {
+            match &**guard {
+                Storage::Cpu(cpu) => inputs.push(contiguous_f32(cpu, layout, self.name)?),
+                _ => bail!("{}: expected a CPU tensor", self.name),
+            }
+        }
+        (self.kernel)(contiguous_f32_mut(storage, layout, self.name)?, &inputs)
+    }
+}
+
+/// Runs `kernel(output, inputs)` on the contiguous f32 elements of `output` (written in place)
+/// and of each input (read). An input may not share storage with the output.
+pub fn apply<F>(name: &'static str, output: &Tensor, inputs: &[&Tensor], kernel: F) -> Result<()>
+where
+    F: Fn(&mut [f32], &[&[f32]]) -> Result<()>,
+{
+    let out = storage_address(output);
+    if inputs.iter().any(|t| storage_address(t) == out) {
+        bail!("{name}: an input shares the output's storage");
+    }
+    output.inplace_op1(&Apply { name, inputs, kernel })
+}
+
+/// Reads the contiguous f32 elements of `inputs` (losses and other scalars of a batch).
+pub fn read<R>(name: &'static str, inputs: &[&Tensor], f: impl FnOnce(&[&[f32]]) -> R) -> Result<R> {
+    let guards: Vec<_> = inputs.iter().map(|t| t.storage_and_layout()).collect();
+    let mut slices = Vec::with_capacity(guards.len());
+    for (guard, layout) in &guards {
+        match &**guard {
+            Storage::Cpu(cpu) => slices.push(contiguous_f32(cpu, layout, name)?),
+            _ => bail!("{name}: expected a CPU tensor"),
+        }
+    }
+    Ok(f(&slices))
+}
+
+fn check_len(name: &str, what: &str, got: usize, want: usize) -> Result<()> {
+    if got != want {
+        bail!("{name}: {what} holds {got} values, expected {want}");
+    }
+    Ok(())
+}
+
+/// f32 → bf16, rounding to nearest even (what oneDNN and PyTorch do); NaN stays NaN.
+/// Branch-free, so it vectorises (`half`'s conversion branches per element).
+#[inline(always)]
+fn bf16_bits(x: f32) -> u16 {
+    let bits = x.to_bits();
+    let rounded = (bits.wrapping_add(0x7FFF + ((bits >> 16) & 1)) >> 16) as u16;
+    let quiet_nan = ((bits >> 16) | 0x40) as u16;
+    if bits & 0x7FFF_FFFF > 0x7F80_0000 { quiet_nan } else { rounded }
+}
+
+/// f32 → bf16 (see [`bf16_bits`]) for a slice.
+#[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
+pub fn to_bf16(source: &[f32], out: &mut [bf16]) {
+    for (o, &x) in out.iter_mut().zip(source) {
+        *o = bf16::from_bits(bf16_bits(x));
+    }
+}
+
 /// One Adam step on a packed state `[parameter | first moment | second moment]` (3n values)
 /// with a gradient of n values, as PyTorch's Adam without weight decay:
 /// `m ← β₁m + (1−β₁)g; v ← β₂v + (1−β₂)g²; p ← p − (lr/(1−β₁ᵗ))·m / (√(v/(1−β₂ᵗ)) + ε)`.
+#[derive(Debug, Clone, Copy)]
 pub struct AdamStep {
     pub step_size: f32,
     pub bias_correction2: f32,
@@ -38,142 +131,160 @@ pub struct AdamStep {
 }
 
 impl AdamStep {
-    fn apply(&self, p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32]) {
-        let (b1, b2) = (self.beta1, self.beta2);
-        for (((p, m), v), &g) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
-            *m = b1 * *m + (1.0 - b1) * g;
-            *v = b2 * *v + (1.0 - b2) * g * g;
-            *p -= self.step_size * *m / ((*v / self.bias_correction2).sqrt() + self.eps);
-        }
-    }
-}
-
-impl InplaceOp2 for AdamStep {
-    fn name(&self) -> &'static str {
-        "adam-step"
-    }
-
-    fn cpu_fwd(&self, state: &mut CpuStorage, state_layout: &Layout, grad: &CpuStorage, grad_layout: &Layout) -> Result<()> {
-        let g = f32_slice(grad, grad_layout, "adam gradient")?;
-        let state = f32_slice_mut(state, state_layout, "adam state")?;
+    /// The step on `state`; `mirror`, if given, receives the new parameter in bf16 in the
+    /// same pass.
+    pub fn apply(&self, state: &mut [f32], g: &[f32], mirror: Option<&mut [bf16]>) -> Result<()> {
         let n = g.len();
-        if state.len() != 3 * n {
-            bail!("adam state holds {} values for a gradient of {n}", state.len());
-        }
+        check_len("adam", "the state", state.len(), 3 * n)?;
         let (p, rest) = state.split_at_mut(n);
         let (m, v) = rest.split_at_mut(n);
-        if n < PARALLEL_THRESHOLD {
-            self.apply(p, m, v, g);
-        } else {
-            p.par_chunks_mut(CHUNK)
-                .zip(m.par_chunks_mut(CHUNK))
-                .zip(v.par_chunks_mut(CHUNK))
-                .zip(g.par_chunks(CHUNK))
-                .for_each(|(((p, m), v), g)| self.apply(p, m, v, g));
-        }
-        Ok(())
-    }
-}
-
-/// `target ← τ·source + (1 − τ)·target`, in place.
-pub struct SoftUpdate {
-    pub tau: f32,
-}
-
-impl SoftUpdate {
-    fn apply(&self, target: &mut [f32], source: &[f32]) {
-        for (t, &s) in target.iter_mut().zip(source) {
-            *t = self.tau * s + (1.0 - self.tau) * *t;
-        }
-    }
-}
-
-impl InplaceOp2 for SoftUpdate {
-    fn name(&self) -> &'static str {
-        "soft-update"
-    }
-
-    fn cpu_fwd(&self, target: &mut CpuStorage, target_layout: &Layout, source: &CpuStorage, source_layout: &Layout) -> Result<()> {
-        let s = f32_slice(source, source_layout, "soft-update source")?;
-        let t = f32_slice_mut(target, target_layout, "soft-update target")?;
-        if s.len() != t.len() {
-            bail!("soft update between {} and {} values", t.len(), s.len());
-        }
-        if t.len() < PARALLEL_THRESHOLD {
-            self.apply(t, s);
-        } else {
-            t.par_chunks_mut(CHUNK).zip(s.par_chunks(CHUNK)).for_each(|(t, s)| self.apply(t, s));
-        }
-        Ok(())
-    }
-}
-
-/// `grad ← grad ⊙ [activation > 0]`, in place: the ReLU's backward pass given its output.
-pub struct ReluBackward;
-
-impl InplaceOp2 for ReluBackward {
-    fn name(&self) -> &'static str {
-        "relu-backward"
-    }
-
-    fn cpu_fwd(&self, grad: &mut CpuStorage, grad_layout: &Layout, out: &CpuStorage, out_layout: &Layout) -> Result<()> {
-        let h = f32_slice(out, out_layout, "relu output")?;
-        let g = f32_slice_mut(grad, grad_layout, "relu gradient")?;
-        if h.len() != g.len() {
-            bail!("relu backward between {} and {} values", g.len(), h.len());
-        }
-        // Branch-free, so it vectorises: half the activations are zero, a branch mispredicts.
-        for (g, &h) in g.iter_mut().zip(h) {
-            *g = if h > 0.0 { *g } else { 0.0 };
-        }
-        Ok(())
-    }
-}
-
-/// `z ← z + b` (broadcast over rows), then ReLU if asked: a dense layer's epilogue in place on
-/// the matrix product it follows.
-pub struct BiasActivation {
-    pub relu: bool,
-}
-
-impl InplaceOp2 for BiasActivation {
-    fn name(&self) -> &'static str {
-        "bias-activation"
-    }
-
-    fn cpu_fwd(&self, z: &mut CpuStorage, z_layout: &Layout, bias: &CpuStorage, bias_layout: &Layout) -> Result<()> {
-        let b = f32_slice(bias, bias_layout, "bias")?;
-        let z = f32_slice_mut(z, z_layout, "layer output")?;
-        if b.is_empty() || z.len() % b.len() != 0 {
-            bail!("a bias of {} values for an output of {}", b.len(), z.len());
-        }
-        for row in z.chunks_exact_mut(b.len()) {
-            for (z, &b) in row.iter_mut().zip(b) {
-                let v = *z + b;
-                *z = if self.relu && v < 0.0 { 0.0 } else { v };
+        match mirror {
+            Some(mirror) => {
+                check_len("adam", "the mirror", mirror.len(), n)?;
+                adam_elements_mirrored(self, p, m, v, g, mirror);
             }
+            None => adam_elements(self, p, m, v, g),
         }
         Ok(())
     }
+}
+
+#[inline(always)]
+fn adam_element(step: &AdamStep, p: &mut f32, m: &mut f32, v: &mut f32, g: f32) {
+    *m = step.beta1 * *m + (1.0 - step.beta1) * g;
+    *v = step.beta2 * *v + (1.0 - step.beta2) * g * g;
+    *p -= step.step_size * *m / ((*v / step.bias_correction2).sqrt() + step.eps);
+}
+
+// Division and square root per element: worth the wider registers.
+#[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
+fn adam_elements(step: &AdamStep, p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32]) {
+    for (((p, m), v), &g) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
+        adam_element(step, p, m, v, g);
+    }
+}
+
+#[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
+fn adam_elements_mirrored(step: &AdamStep, p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32], mirror: &mut [bf16]) {
+    for ((((p, m), v), &g), b) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g).zip(mirror.iter_mut()) {
+        adam_element(step, p, m, v, g);
+        *b = bf16::from_bits(bf16_bits(*p));
+    }
+}
+
+/// `target ← τ·source + (1 − τ)·target`; `mirror`, if given, receives the new target in bf16
+/// in the same pass.
+pub fn soft_update(target: &mut [f32], source: &[f32], tau: f32, mirror: Option<&mut [bf16]>) -> Result<()> {
+    check_len("soft update", "the source", source.len(), target.len())?;
+    match mirror {
+        Some(mirror) => {
+            check_len("soft update", "the mirror", mirror.len(), target.len())?;
+            soft_update_mirrored(target, source, tau, mirror);
+        }
+        None => soft_update_elements(target, source, tau),
+    }
+    Ok(())
+}
+
+#[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
+fn soft_update_elements(target: &mut [f32], source: &[f32], tau: f32) {
+    for (t, &s) in target.iter_mut().zip(source) {
+        *t = tau * s + (1.0 - tau) * *t;
+    }
+}
+
+#[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
+fn soft_update_mirrored(target: &mut [f32], source: &[f32], tau: f32, mirror: &mut [bf16]) {
+    for ((t, &s), b) in target.iter_mut().zip(source).zip(mirror.iter_mut()) {
+        *t = tau * s + (1.0 - tau) * *t;
+        *b = bf16::from_bits(bf16_bits(*t));
+    }
+}
+
+/// `grad ← grad ⊙ [activation > 0]`: a ReLU's backward pass given its output.
+#[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
+pub fn relu_backward(grad: &mut [f32], activation: &[f32]) -> Result<()> {
+    check_len("relu backward", "the activation", activation.len(), grad.len())?;
+    // Branch-free, so it vectorises: half the activations are zero, a branch mispredicts.
+    for (g, &h) in grad.iter_mut().zip(activation) {
+        *g = if h > 0.0 { *g } else { 0.0 };
+    }
+    Ok(())
 }
 
 /// The sum over rows of a (rows, cols) matrix: the bias gradient of a dense layer.
-pub struct SumRows;
+#[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
+pub fn sum_rows(sums: &mut [f32], matrix: &[f32]) -> Result<()> {
+    let cols = sums.len();
+    if cols == 0 || matrix.len() % cols != 0 {
+        bail!("sum rows: a matrix of {} values into {cols} sums", matrix.len());
+    }
+    sums.fill(0.0);
+    for row in matrix.chunks_exact(cols) {
+        for (s, &v) in sums.iter_mut().zip(row) {
+            *s += v;
+        }
+    }
+    Ok(())
+}
 
-impl CustomOp1 for SumRows {
-    fn name(&self) -> &'static str {
-        "sum-rows"
+/// Copies `parts` (each `rows × width_i`, row-major) side by side into `out` (`rows × Σ width_i`):
+/// the critic's input `[observation | action]`.
+pub fn concat_columns(out: &mut [f32], parts: &[&[f32]], rows: usize) -> Result<()> {
+    let widths: Vec<usize> = parts.iter().map(|p| p.len() / rows.max(1)).collect();
+    let width: usize = widths.iter().sum();
+    check_len("concat", "the output", out.len(), rows * width)?;
+    for (r, row) in out.chunks_exact_mut(width).enumerate() {
+        let mut at = 0;
+        for (part, &w) in parts.iter().zip(&widths) {
+            row[at..at + w].copy_from_slice(&part[r * w..(r + 1) * w]);
+            at += w;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    #[test]
+    fn apply_writes_in_place_and_refuses_an_aliased_input() {
+        let out = Tensor::zeros(4, candle_core::DType::F32, &Device::Cpu).unwrap();
+        let input = Tensor::from_slice(&[1.0f32, 2.0, 3.0, 4.0], 4, &Device::Cpu).unwrap();
+        apply("double", &out, &[&input], |o, i| {
+            for (o, &x) in o.iter_mut().zip(i[0]) {
+                *o = 2.0 * x;
+            }
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(out.to_vec1::<f32>().unwrap(), vec![2.0, 4.0, 6.0, 8.0]);
+        let view = out.narrow(0, 0, 4).unwrap();
+        assert!(apply("alias", &out, &[&view], |_, _| Ok(())).is_err());
     }
 
-    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let (_, cols) = layout.shape().dims2()?;
-        let values = f32_slice(storage, layout, "sum-rows input")?;
-        let mut sums = vec![0.0f32; cols];
-        for row in values.chunks_exact(cols) {
-            for (s, &v) in sums.iter_mut().zip(row) {
-                *s += v;
-            }
+    #[test]
+    fn bf16_rounding_is_round_to_nearest_even_as_half_does() {
+        let values = [0.0f32, -0.0, 1.0, 1.00390625, 1.0078125, 1.01171875, -3.3e-5, 65504.0, 3.0e38, f32::INFINITY, f32::MIN_POSITIVE, 1e-40];
+        let mut out = vec![bf16::ZERO; values.len()];
+        to_bf16(&values, &mut out);
+        for (&x, got) in values.iter().zip(&out) {
+            assert_eq!(got.to_bits(), bf16::from_f32(x).to_bits(), "{x}");
         }
-        Ok((CpuStorage::F32(sums), Shape::from(cols)))
+        let mut nan = [bf16::ZERO];
+        to_bf16(&[f32::NAN], &mut nan);
+        assert!(nan[0].is_nan());
+    }
+
+    #[test]
+    fn rows_sum_and_columns_concatenate() {
+        let mut sums = [0.0f32; 2];
+        sum_rows(&mut sums, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]).unwrap();
+        assert_eq!(sums, [9.0, 12.0]);
+        let mut out = [0.0f32; 6];
+        concat_columns(&mut out, &[&[1.0, 2.0, 3.0, 4.0], &[9.0, 8.0]], 2).unwrap();
+        assert_eq!(out, [1.0, 2.0, 9.0, 3.0, 4.0, 8.0]);
     }
 }

@@ -6,9 +6,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use super::adam::{Adam, ScalarAdam};
-use super::networks::{Actor, Mlp, TwinCritic, Wanted};
-
-use super::{Alpha, SacConfig};
+use super::kernels::{apply, read};
+use super::networks::{fill, set_critic_input, Actor, ActorGrad, ActorTrace, DenseGrad, Mlp, MlpTrace, TwinCritic, Wanted};
+use super::{Alpha, Precision, SacConfig};
 use crate::buffer::Batch;
 
 /// What one gradient step measured; one row of the update records.
@@ -61,9 +61,27 @@ impl Temperature {
     }
 }
 
+/// The buffers of one update for a batch size, made once.
+struct Workspace {
+    batch: usize,
+    observations: Tensor,
+    actions: Tensor,
+    next_observations: Tensor,
+    /// The actor's sample (next states for the target, then states for the actor's loss).
+    policy: ActorTrace,
+    /// One trace per critic (target, then critic step, then the actor's loss).
+    critics: [MlpTrace; 2],
+    y: Tensor,
+    d_actions: Tensor,
+    critic_grads: [Vec<DenseGrad>; 2],
+    actor_grad: ActorGrad,
+}
+
 /// Soft Actor-Critic: actor, twin critics, target critics, optimisers and the agent's RNG.
 pub struct Sac {
     config: SacConfig,
+    /// The precision the products run in (the configured one, or f32 where AMX is missing).
+    precision: Precision,
     obs_size: usize,
     act_size: usize,
     actor: Actor,
@@ -74,45 +92,67 @@ pub struct Sac {
     temperature: Temperature,
     rng: ChaCha8Rng,
     device: Device,
-}
-
-fn scalar(t: &Tensor) -> Result<f64> {
-    Ok(f64::from(t.to_dtype(DType::F32)?.to_scalar::<f32>()?))
+    workspace: Option<Workspace>,
+    /// The actor's buffers for one observation (acting, evaluation).
+    acting: ActorTrace,
 }
 
 /// Runs the two critics' halves of a step side by side: they are independent.
-fn both<T: Send>(q1: &Mlp, q2: &Mlp, f: impl Fn(&Mlp) -> Result<T> + Sync) -> Result<(T, T)> {
-    let (a, b) = rayon::join(|| f(q1), || f(q2));
+fn both<T: Send>(f1: impl FnOnce() -> Result<T> + Send, f2: impl FnOnce() -> Result<T> + Send) -> Result<(T, T)> {
+    let (a, b) = rayon::join(f1, f2);
     Ok((a?, b?))
 }
 
-/// `min(Q1, Q2)(s, a)` and the gradient of `−mean(min(Q1, Q2))` with respect to the actions:
-/// the minimum routes each row's −1/B to the critic that gave it.
-pub fn min_q_and_action_grad(critic: &TwinCritic, obs: &Tensor, actions: &Tensor) -> Result<(Tensor, Tensor)> {
-    let (rows, obs_size, act_size) = (obs.dim(0)?, obs.dim(1)?, actions.dim(1)?);
-    let input = Tensor::cat(&[obs, actions], 1)?;
-    let (trace1, trace2) = both(&critic.q1, &critic.q2, |q| q.forward_traced(&input))?;
-    let q_min = trace1.output.minimum(&trace2.output)?;
-    let share = -1.0 / rows as f64;
-    let first_is_min = trace1.output.le(&trace2.output)?.to_dtype(DType::F32)?;
-    let d_q1 = (&first_is_min * share)?;
-    let d_q2 = (first_is_min.affine(-1.0, 1.0)? * share)?;
-    let (g1, g2) = rayon::join(
-        || critic.q1.backward(&trace1, &d_q1, Wanted::Input),
-        || critic.q2.backward(&trace2, &d_q2, Wanted::Input),
-    );
-    let d_input = (g1?.1.expect("input gradient asked for") + g2?.1.expect("input gradient asked for"))?;
-    Ok((q_min, d_input.narrow(1, obs_size, act_size)?))
+/// For critic inputs `[s | a]` already in `traces`: `min(Q1, Q2)(s, a)` per row, and into
+/// `d_actions` the gradient of `−mean(min(Q1, Q2))` with respect to the actions (the minimum
+/// routes each row's −1/B to the critic that gave it).
+pub fn min_q_and_action_grad(critic: &TwinCritic, traces: &[MlpTrace; 2], obs_size: usize, d_actions: &Tensor) -> Result<Vec<f32>> {
+    both(|| critic.q1.forward(&traces[0]), || critic.q2.forward(&traces[1]))?;
+    let (q1, q2) = (traces[0].output(), traces[1].output());
+    let rows = q1.dim(0)?;
+    let share = -1.0 / rows as f32;
+    apply("min routing", traces[0].output_grad(), &[q1, q2], |d, q| {
+        for ((d, &a), &b) in d.iter_mut().zip(q[0]).zip(q[1]) {
+            *d = if a <= b { share } else { 0.0 };
+        }
+        Ok(())
+    })?;
+    apply("min routing", traces[1].output_grad(), &[q1, q2], |d, q| {
+        for ((d, &a), &b) in d.iter_mut().zip(q[0]).zip(q[1]) {
+            *d = if a <= b { 0.0 } else { share };
+        }
+        Ok(())
+    })?;
+    both(|| critic.q1.backward(&traces[0], None, Wanted::Input), || critic.q2.backward(&traces[1], None, Wanted::Input))?;
+    let width = traces[0].input.dim(1)?;
+    apply("action gradient", d_actions, &[&traces[0].input_grad, &traces[1].input_grad], |d, g| {
+        let act = width - obs_size;
+        for (r, row) in d.chunks_exact_mut(act).enumerate() {
+            let at = r * width + obs_size;
+            for (i, d) in row.iter_mut().enumerate() {
+                *d = g[0][at + i] + g[1][at + i];
+            }
+        }
+        Ok(())
+    })?;
+    read("min q", &[q1, q2], |q| q[0].iter().zip(q[1]).map(|(&a, &b)| a.min(b)).collect())
 }
 
 impl Sac {
     /// Builds the networks from `seed`: the same seed gives the same parameters and the same
-    /// stream of noise.
+    /// stream of noise. bf16 products on a CPU without AMX fall back to f32, with a message.
     pub fn new(obs_size: usize, act_size: usize, config: SacConfig, seed: u64) -> Result<Sac> {
         let device = Device::Cpu;
+        let precision = match (config.precision, crate::onednn::amx_unavailable()) {
+            (Precision::Bf16, Some(reason)) => {
+                eprintln!("sac.precision = \"bf16\" asked, but {reason}; the products run in f32");
+                Precision::F32
+            }
+            (asked, _) => asked,
+        };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let actor = Actor::new(obs_size, act_size, &config.hidden, config.log_std_bounds, &mut rng, &device)?;
-        let critic = TwinCritic::new(obs_size, act_size, &config.hidden, &mut rng, &device)?;
+        let actor = Actor::new(obs_size, act_size, &config.hidden, config.log_std_bounds, precision, &mut rng, &device)?;
+        let critic = TwinCritic::new(obs_size, act_size, &config.hidden, precision, &mut rng, &device)?;
         let target = critic.frozen_copy(&device)?;
         let temperature = match config.alpha {
             Alpha::Fixed { value } => Temperature::Fixed(value),
@@ -122,10 +162,12 @@ impl Sac {
                 target_entropy: -(act_size as f64),
             },
         };
+        let acting = actor.trace(1, &device)?;
         Ok(Sac {
             actor_optimiser: Adam::new(config.actor_learning_rate),
             critic_optimiser: Adam::new(config.critic_learning_rate),
             config,
+            precision,
             obs_size,
             act_size,
             actor,
@@ -134,6 +176,8 @@ impl Sac {
             temperature,
             rng,
             device,
+            workspace: None,
+            acting,
         })
     }
 
@@ -174,11 +218,19 @@ impl Sac {
             _ => candle_core::bail!("a saved agent with another kind of temperature (fixed or learned α)"),
         }
         self.rng = state.rng;
+        // The networks' views were rebuilt; so are the buffers that cached them.
+        self.workspace = None;
+        self.acting = self.actor.trace(1, &self.device)?;
         Ok(())
     }
 
     pub fn config(&self) -> &SacConfig {
         &self.config
+    }
+
+    /// The precision the products run in.
+    pub fn precision(&self) -> Precision {
+        self.precision
     }
 
     /// The current α.
@@ -194,22 +246,26 @@ impl Sac {
         &self.critic
     }
 
-    fn normal(&mut self, rows: usize, cols: usize) -> Result<Tensor> {
-        let values: Vec<f32> = (0..rows * cols).map(|_| StandardNormal.sample(&mut self.rng)).collect();
-        Tensor::from_vec(values, (rows, cols), &self.device)
+    fn normal(&mut self, count: usize) -> Vec<f32> {
+        (0..count).map(|_| StandardNormal.sample(&mut self.rng)).collect()
     }
 
-    fn observation(&self, obs: &[f64]) -> Result<Tensor> {
+    fn load_observation(&self, obs: &[f64]) -> Result<()> {
         let values: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
-        Tensor::from_vec(values, (1, self.obs_size), &self.device)
+        fill(&self.acting.trunk.input, &values)
+    }
+
+    fn acting_actions(&self) -> Result<Vec<f64>> {
+        read("action", &[&self.acting.actions], |a| a[0].iter().map(|&x| f64::from(x)).collect())
     }
 
     /// A stochastic action for exploration.
     pub fn act(&mut self, obs: &[f64]) -> Result<Vec<f64>> {
-        let obs = self.observation(obs)?;
-        let noise = self.normal(1, self.act_size)?;
-        let sample = self.actor.sample(&obs, &noise)?;
-        Ok(sample.actions.flatten_all()?.to_vec1::<f32>()?.into_iter().map(f64::from).collect())
+        self.load_observation(obs)?;
+        let noise = self.normal(self.act_size);
+        fill(&self.acting.noise, &noise)?;
+        self.actor.sample(&self.acting)?;
+        self.acting_actions()
     }
 
     /// A uniformly random action in [-1, 1] from the agent's RNG (exploration before learning).
@@ -220,62 +276,121 @@ impl Sac {
 
     /// The deterministic action `tanh(μ(s))`, for evaluation.
     pub fn act_deterministic(&self, obs: &[f64]) -> Result<Vec<f64>> {
-        let action = self.actor.mean_action(&self.observation(obs)?)?;
-        Ok(action.flatten_all()?.to_vec1::<f32>()?.into_iter().map(f64::from).collect())
+        self.load_observation(obs)?;
+        self.actor.mean_action(&self.acting)?;
+        self.acting_actions()
     }
 
     /// The paper's augmentation: `x + N(0, (scale · mean|x|)²)` with one std for the batch.
-    fn augment(&mut self, x: Tensor, cols: usize) -> Result<Tensor> {
+    fn augmented(&mut self, x: &[f32]) -> Vec<f32> {
         if self.config.augmentation_scale == 0.0 {
-            return Ok(x);
+            return x.to_vec();
         }
-        let rows = x.dim(0)?;
-        let std = scalar(&x.abs()?.mean_all()?)? * self.config.augmentation_scale;
-        let noise = self.normal(rows, cols)?;
-        x + (noise * std)?
+        let mean_abs = x.iter().map(|v| f64::from(v.abs())).sum::<f64>() / x.len().max(1) as f64;
+        let std = (mean_abs * self.config.augmentation_scale) as f32;
+        let noise = self.normal(x.len());
+        x.iter().zip(noise).map(|(&v, n)| v + n * std).collect()
+    }
+
+    fn workspace(&mut self, batch: usize) -> Result<Workspace> {
+        match self.workspace.take() {
+            Some(ws) if ws.batch == batch => Ok(ws),
+            _ => {
+                let device = &self.device;
+                let zeros = |cols: usize| Tensor::zeros((batch, cols), DType::F32, device);
+                Ok(Workspace {
+                    batch,
+                    observations: zeros(self.obs_size)?,
+                    actions: zeros(self.act_size)?,
+                    next_observations: zeros(self.obs_size)?,
+                    policy: self.actor.trace(batch, device)?,
+                    critics: [self.critic.q1.trace(batch, device)?, self.critic.q2.trace(batch, device)?],
+                    y: zeros(1)?,
+                    d_actions: zeros(self.act_size)?,
+                    critic_grads: [self.critic.q1.new_grads(device)?, self.critic.q2.new_grads(device)?],
+                    actor_grad: self.actor.new_grad(device)?,
+                })
+            }
+        }
     }
 
     /// One gradient step on a batch: critics, then actor, then α, then the soft target update.
     pub fn update(&mut self, batch: &Batch) -> Result<UpdateInfo> {
-        let (b, o, a) = (batch.size, self.obs_size, self.act_size);
-        let obs = Tensor::from_slice(&batch.observations, (b, o), &self.device)?;
-        let actions = Tensor::from_slice(&batch.actions, (b, a), &self.device)?;
-        let rewards = (Tensor::from_slice(&batch.rewards, (b, 1), &self.device)? * self.config.reward_scale)?;
-        let next_obs = Tensor::from_slice(&batch.next_observations, (b, o), &self.device)?;
-        let masks = Tensor::from_slice(&batch.masks, (b, 1), &self.device)?;
-        let obs = self.augment(obs, o)?;
-        let actions = self.augment(actions, a)?;
+        let mut ws = self.workspace(batch.size)?;
+        let result = self.update_in(batch, &mut ws);
+        self.workspace = Some(ws);
+        result
+    }
+
+    fn update_in(&mut self, batch: &Batch, ws: &mut Workspace) -> Result<UpdateInfo> {
+        let (b, o) = (batch.size, self.obs_size);
+        let observations = self.augmented(&batch.observations);
+        let actions = self.augmented(&batch.actions);
+        fill(&ws.observations, &observations)?;
+        fill(&ws.actions, &actions)?;
+        fill(&ws.next_observations, &batch.next_observations)?;
         let alpha = self.temperature.value();
-        let next_noise = self.normal(b, a)?;
-        let noise = self.normal(b, a)?;
+        let next_noise = self.normal(b * self.act_size);
+        let noise = self.normal(b * self.act_size);
+        let (actor, critic, target) = (&self.actor, &self.critic, &self.target);
+        let [c1, c2] = &ws.critics;
 
         // Target: y = r + mask·γ·(min Q′(s′, a′) − α log π(a′|s′)), a′ ~ π(·|s′).
-        let next = self.actor.sample(&next_obs, &next_noise)?;
-        let next_input = Tensor::cat(&[&next_obs, &next.actions], 1)?;
-        let (q1_next, q2_next) = both(&self.target.q1, &self.target.q2, |q| q.forward(&next_input))?;
-        let soft_value = (q1_next.minimum(&q2_next)? - (&next.log_probs * alpha)?)?;
-        let y = (rewards + (masks * soft_value)?.affine(self.config.gamma, 0.0)?)?;
+        fill(&ws.policy.trunk.input, &batch.next_observations)?;
+        fill(&ws.policy.noise, &next_noise)?;
+        actor.sample(&ws.policy)?;
+        both(
+            || { set_critic_input(c1, &ws.next_observations, &ws.policy.actions)?; target.q1.forward(c1) },
+            || { set_critic_input(c2, &ws.next_observations, &ws.policy.actions)?; target.q2.forward(c2) },
+        )?;
+        let (gamma, scale) = (self.config.gamma as f32, self.config.reward_scale as f32);
+        apply("target", &ws.y, &[c1.output(), c2.output(), &ws.policy.log_probs], |y, x| {
+            for (i, y) in y.iter_mut().enumerate() {
+                let soft_value = x[0][i].min(x[1][i]) - alpha as f32 * x[2][i];
+                *y = batch.rewards[i] * scale + batch.masks[i] * gamma * soft_value;
+            }
+            Ok(())
+        })?;
 
         // Critics: minimise mse(Q1, y) + mse(Q2, y); d/dQ of mean((Q − y)²) is 2(Q − y)/B.
-        let input = Tensor::cat(&[&obs, &actions], 1)?;
         let step = self.critic_optimiser.next_step();
-        let ((critic_1_loss, q1), (critic_2_loss, q2)) = both(&self.critic.q1, &self.critic.q2, |q| {
-            let trace = q.forward_traced(&input)?;
-            let error = (&trace.output - &y)?;
-            let loss = scalar(&error.sqr()?.mean_all()?)?;
-            let (grads, _) = q.backward(&trace, &(error * (2.0 / b as f64))?, Wanted::Parameters)?;
-            q.adam(&grads, &step)?;
-            Ok((loss, trace.output))
+        let [g1, g2] = &ws.critic_grads;
+        let y = &ws.y;
+        let critic_step = |q: &Mlp, trace: &MlpTrace, grads: &[DenseGrad]| -> Result<f64> {
+            set_critic_input(trace, &ws.observations, &ws.actions)?;
+            q.forward(trace)?;
+            apply("critic error", trace.output_grad(), &[trace.output(), y], |d, x| {
+                for ((d, &q), &y) in d.iter_mut().zip(x[0]).zip(x[1]) {
+                    *d = 2.0 * (q - y) / b as f32;
+                }
+                Ok(())
+            })?;
+            let loss = read("critic loss", &[trace.output(), y], |x| {
+                x[0].iter().zip(x[1]).map(|(&q, &y)| f64::from(q - y).powi(2)).sum::<f64>() / b as f64
+            })?;
+            q.backward(trace, Some(grads), Wanted::Parameters)?;
+            q.adam(grads, &step)?;
+            Ok(loss)
+        };
+        let (critic_1_loss, critic_2_loss) = both(|| critic_step(&critic.q1, c1, g1), || critic_step(&critic.q2, c2, g2))?;
+        let mean_q = read("mean q", &[c1.output(), c2.output()], |q| {
+            q[0].iter().zip(q[1]).map(|(&a, &b)| f64::from(a.min(b))).sum::<f64>() / b as f64
         })?;
-        let mean_q = scalar(&q1.minimum(&q2)?.mean_all()?)?;
 
         // Actor: minimise mean(α log π(a|s) − min(Q1, Q2)(s, a)), a ~ π(·|s), updated critics.
-        let policy = self.actor.sample(&obs, &noise)?;
-        let (q_min, d_actions) = min_q_and_action_grad(&self.critic, &obs, &policy.actions)?;
-        let actor_loss = scalar(&((&policy.log_probs * alpha)? - &q_min)?.mean_all()?)?;
-        let grad = self.actor.backward(&policy, &d_actions, alpha / b as f64)?;
-        self.actor.adam(&grad, &self.actor_optimiser.next_step())?;
-        let mean_log_prob = scalar(&policy.log_probs.mean_all()?)?;
+        fill(&ws.policy.trunk.input, &observations)?;
+        fill(&ws.policy.noise, &noise)?;
+        actor.sample(&ws.policy)?;
+        set_critic_input(c1, &ws.observations, &ws.policy.actions)?;
+        set_critic_input(c2, &ws.observations, &ws.policy.actions)?;
+        let q_min = min_q_and_action_grad(critic, &ws.critics, o, &ws.d_actions)?;
+        let (actor_loss, mean_log_prob) = read("actor loss", &[&ws.policy.log_probs], |lp| {
+            let mean_lp = lp[0].iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
+            let mean_q_min = q_min.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
+            (alpha * mean_lp - mean_q_min, mean_lp)
+        })?;
+        actor.backward(&ws.policy, &ws.d_actions, alpha / b as f64, &ws.actor_grad)?;
+        actor.adam(&ws.actor_grad, &self.actor_optimiser.next_step())?;
 
         if let Temperature::Learned { log_alpha, optimiser, target_entropy } = &mut self.temperature {
             // α loss −mean(log α · (log π + target entropy)): its gradient in log α.
@@ -296,16 +411,21 @@ mod tests {
     #[test]
     fn twin_minimum_gradient_matches_autograd() {
         let device = Device::Cpu;
-        let critic = TwinCritic::new(4, 2, &[6], &mut ChaCha8Rng::seed_from_u64(3), &device).unwrap();
+        let critic = TwinCritic::new(4, 2, &[6], Precision::F32, &mut ChaCha8Rng::seed_from_u64(3), &device).unwrap();
         let obs = Tensor::from_vec((0..20).map(|i| (i as f32 * 0.37).sin()).collect::<Vec<_>>(), (5, 4), &device).unwrap();
         let actions = Var::from_tensor(&Tensor::from_vec((0..10).map(|i| (i as f32 * 0.71).cos()).collect::<Vec<_>>(), (5, 2), &device).unwrap()).unwrap();
-        let (q_min, d_actions) = min_q_and_action_grad(&critic, &obs, actions.as_tensor()).unwrap();
+        let traces = [critic.q1.trace(5, &device).unwrap(), critic.q2.trace(5, &device).unwrap()];
+        for t in &traces {
+            set_critic_input(t, &obs, actions.as_tensor()).unwrap();
+        }
+        let d_actions = Tensor::zeros((5, 2), DType::F32, &device).unwrap();
+        let q_min = min_q_and_action_grad(&critic, &traces, 4, &d_actions).unwrap();
 
         // The same with autograd, weights as plain tensors.
         let mlp = |m: &Mlp, x: &Tensor| -> Tensor {
             let mut h = x.clone();
             for (i, layer) in m.layers.iter().enumerate() {
-                h = h.matmul(&layer.weight.value().unwrap()).unwrap().broadcast_add(&layer.bias.value().unwrap()).unwrap();
+                h = h.matmul(layer.weight.value()).unwrap().broadcast_add(layer.bias.value()).unwrap();
                 if i + 1 < m.layers.len() {
                     h = h.relu().unwrap();
                 }
@@ -319,7 +439,7 @@ mod tests {
         let expected = grads.get(actions.as_tensor()).unwrap();
         let diff = (expected - &d_actions).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
         assert!(diff < 1e-6, "action gradient differs by {diff}");
-        let q_diff = (min - q_min).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
-        assert!(q_diff < 1e-6);
+        let min: Vec<f32> = min.flatten_all().unwrap().to_vec1().unwrap();
+        assert!(min.iter().zip(&q_min).all(|(a, b)| (a - b).abs() < 1e-6));
     }
 }

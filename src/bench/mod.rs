@@ -4,4 +4,5 @@
 pub mod env;
 pub mod expert;
 pub mod pendulum;
+pub mod train;
 pub mod update;

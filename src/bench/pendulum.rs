@@ -28,6 +28,7 @@ pub fn pendulum_config(seed: u64) -> RunConfig {
             augmentation_scale: 0.0,
             alpha: Alpha::Auto { initial: 1.0, learning_rate: 1e-3 },
             log_std_bounds: [-20.0, 2.0],
+            precision: crate::agent::Precision::F32,
         },
         schedule: Schedule::constant(0.0, 100),
         mixing: Mixing::Split,
