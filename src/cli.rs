@@ -55,7 +55,8 @@ enum Command {
         #[arg(long, default_value_t = 2000)]
         resamples: usize,
     },
-    /// Run one run of an experiment's grid, into the sweep's layout.
+    /// Run one run of an experiment's grid, into the sweep's layout, on every core; an
+    /// unfinished run continues from its checkpoint, an ended one is skipped (as in `sweep`).
     Run {
         config: PathBuf,
         #[arg(long)]
@@ -66,6 +67,9 @@ enum Command {
         seed: u64,
         #[arg(long, default_value = "results")]
         out: PathBuf,
+        /// Run it again from the start even if it ended or has a checkpoint.
+        #[arg(long)]
+        fresh: bool,
     },
     /// Work with the environment directly.
     Env {
@@ -232,6 +236,9 @@ enum BenchCommand {
         /// Seeds to train (in parallel).
         #[arg(long, value_delimiter = ',', default_value = "0,1,2,3,4")]
         seeds: Vec<u64>,
+        /// Arithmetic of the matrix products.
+        #[arg(long, value_enum, default_value = "f32")]
+        precision: PrecisionArg,
     },
 }
 
@@ -330,7 +337,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             sweep_and_report(&experiment, &options)
         }
-        Command::Run { config, task, method, seed, out } => {
+        Command::Run { config, task, method, seed, out, fresh } => {
             let mut experiment = kitchen_sac::experiment::Experiment::load(&config)?;
             let before = experiment.runs.len();
             experiment.runs.retain(|r| r.task == task && r.method == method && r.seed == seed);
@@ -341,7 +348,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             );
             let mut options = kitchen_sac::sweep::SweepOptions::new(out);
             options.jobs = 1;
-            options.fresh = true;
+            options.fresh = fresh;
             sweep_and_report(&experiment, &options)
         }
         Command::Bench { command: BenchCommand::Env { episodes, threads } } => {
@@ -419,8 +426,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             print!("{}", bench::expert::format_report(&rows));
             Ok(ExitCode::SUCCESS)
         }
-        Command::Bench { command: BenchCommand::Pendulum { seeds } } => {
-            let results = bench::pendulum::run(&seeds)?;
+        Command::Bench { command: BenchCommand::Pendulum { seeds, precision } } => {
+            eprintln!("{} products", precision.precision().name());
+            let results = bench::pendulum::run(&seeds, precision.precision())?;
             print!("{}", bench::pendulum::format_report(&results));
             Ok(ExitCode::SUCCESS)
         }

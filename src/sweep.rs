@@ -672,3 +672,19 @@ pub fn format_summary(rows: &[SummaryRow]) -> String {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::threads_per_run;
+
+    #[test]
+    fn runs_share_the_cores_of_the_runs_that_can_run_now() {
+        // One run on two cores gets both; two side by side one each; the last of many, alone,
+        // gets the cores the ended ones left.
+        assert_eq!(threads_per_run(2, 2, 1), 2);
+        assert_eq!(threads_per_run(2, 1, 5), 2);
+        assert_eq!(threads_per_run(2, 2, 5), 1);
+        assert_eq!(threads_per_run(16, 4, 2), 8);
+        assert_eq!(threads_per_run(2, 8, 8), 1, "never fewer than one");
+    }
+}

@@ -2,7 +2,8 @@
 
 mod common;
 
-use kitchen_sac::agent::{Alpha, SacConfig};
+use kitchen_sac::agent::{Alpha, Precision, Sac, SacConfig};
+use kitchen_sac::buffer::{ReplayBuffer, Transition};
 use kitchen_sac::buffer::Mixing;
 use kitchen_sac::env::kitchen::{KitchenConfig, KitchenEnv, Preset, Task};
 use kitchen_sac::env::pendulum::Pendulum;
@@ -57,6 +58,57 @@ fn same_config_and_seed_give_bit_identical_records() {
     assert_eq!(first.1.evaluations.len(), 2);
     assert_eq!(first, second, "same seed, same records");
     assert_ne!(first.1.updates, other.1.updates, "another seed, other records");
+}
+
+#[test]
+fn bf16_runs_are_deterministic_too() {
+    let run = |seed| {
+        let mut config = pendulum_run(seed, 2);
+        config.sac.precision = Precision::Bf16;
+        let mut sink = MemorySink::default();
+        train(&mut Pendulum::new(), &mut Pendulum::new(), &[], &config, &mut sink).unwrap();
+        timeless(sink)
+    };
+    let (first, second) = (run(3), run(3));
+    assert!(!first.updates.is_empty());
+    assert_eq!(first, second, "same seed, same records in bf16");
+}
+
+/// Per-update losses of bf16 and f32 agents from the same initial state on the same fixed
+/// batches (the paper's networks and batch size, the kitchen's sizes): bf16 rounds the
+/// products' inputs to 8 mantissa bits, so the losses agree to about a percent, step by step,
+/// while the two agents drift apart only slowly.
+#[test]
+fn bf16_losses_follow_the_f32_losses_on_fixed_batches() {
+    let (obs, act) = (63, 9);
+    let mut buffer = ReplayBuffer::new(obs, act, 4096, Mixing::Split);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    use rand::{Rng, SeedableRng};
+    for _ in 0..4096 {
+        let o: Vec<f64> = (0..obs).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let a: Vec<f64> = (0..act).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let n: Vec<f64> = (0..obs).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let reward = f64::from(rng.random_bool(0.2) as u8);
+        buffer.add(&Transition { observation: &o, action: &a, reward, next_observation: &n, terminated: false }).unwrap();
+    }
+    let batches: Vec<_> = (0..20).map(|_| buffer.sample(64, 0.0, &mut rng).unwrap()).collect();
+    let losses = |precision| {
+        let mut agent = Sac::new(obs, act, SacConfig { precision, ..SacConfig::paper() }, 11).unwrap();
+        assert_eq!(agent.precision(), precision, "this machine runs bf16 on AMX (see onednn::amx_unavailable)");
+        batches.iter().map(|b| agent.update(b).unwrap()).collect::<Vec<_>>()
+    };
+    let (exact, reduced) = (losses(Precision::F32), losses(Precision::Bf16));
+    let relative = |a: f64, b: f64| (a - b).abs() / a.abs().max(b.abs()).max(1e-3);
+    let mut worst = (0.0f64, 0.0f64, 0.0f64);
+    for (e, r) in exact.iter().zip(&reduced) {
+        worst.0 = worst.0.max(relative(e.critic_1_loss, r.critic_1_loss)).max(relative(e.critic_2_loss, r.critic_2_loss));
+        worst.1 = worst.1.max(relative(e.actor_loss, r.actor_loss));
+        worst.2 = worst.2.max(relative(e.mean_q, r.mean_q));
+    }
+    eprintln!("largest relative differences over 20 updates: critic loss {:.2e}, actor loss {:.2e}, mean Q {:.2e}", worst.0, worst.1, worst.2);
+    // Stated tolerance: 3 % per update for the losses and mean Q (measured: see the output).
+    assert!(worst.0 < 0.03 && worst.1 < 0.03 && worst.2 < 0.03, "{worst:?}");
+    assert!(worst.0 > 0.0, "the two precisions must differ at all");
 }
 
 #[test]

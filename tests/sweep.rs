@@ -253,6 +253,15 @@ fn run_runs_one_run_of_the_grid() {
     let manifest = std::fs::read_to_string(dir.join("results/tiny/slide-cabinet/three-phase/seed-1/manifest.json")).unwrap();
     assert!(manifest.contains("\"done\""));
     assert!(!dir.join("results/tiny/microwave").exists(), "only the one run");
+    // One run on the whole machine: its pool has every core.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let manifest: serde_json::Value = serde_json::from_str(&manifest).unwrap();
+    assert_eq!(manifest["threads"], cores, "{manifest}");
+    // Run again, it is skipped; --fresh runs it again.
+    let again = run(&["--task", "slide-cabinet", "--method", "three-phase", "--seed", "1"]);
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already ended, skipped"), "{}", String::from_utf8_lossy(&again.stderr));
+    let fresh = run(&["--task", "slide-cabinet", "--method", "three-phase", "--seed", "1", "--fresh"]);
+    assert!(fresh.status.success() && !String::from_utf8_lossy(&fresh.stderr).contains("already ended"), "{}", String::from_utf8_lossy(&fresh.stderr));
     let out = run(&["--task", "microwave", "--method", "sac-demos", "--seed", "0"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("has no run microwave / sac-demos / seed 0"), "{}", String::from_utf8_lossy(&out.stderr));

@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 
-use crate::agent::{Alpha, SacConfig};
+use crate::agent::{Alpha, Precision, SacConfig};
 use crate::buffer::Mixing;
 use crate::env::pendulum::Pendulum;
 use crate::run::{train, MemorySink, RunConfig, RunOutcome};
@@ -12,7 +12,7 @@ use crate::schedule::Schedule;
 
 /// The Pendulum hyper-parameters: the RL Zoo's for SAC (lr 1e-3, batch 256, τ 0.005, γ 0.99,
 /// auto α, one update per step after 100 random steps), with 128×2 networks instead of 256×2.
-pub fn pendulum_config(seed: u64) -> RunConfig {
+pub fn pendulum_config(seed: u64, precision: Precision) -> RunConfig {
     RunConfig {
         sac: SacConfig {
             hidden: vec![128, 128],
@@ -28,7 +28,7 @@ pub fn pendulum_config(seed: u64) -> RunConfig {
             augmentation_scale: 0.0,
             alpha: Alpha::Auto { initial: 1.0, learning_rate: 1e-3 },
             log_std_bounds: [-20.0, 2.0],
-            precision: crate::agent::Precision::F32,
+            precision,
         },
         schedule: Schedule::constant(0.0, 100),
         mixing: Mixing::Split,
@@ -50,11 +50,11 @@ pub struct PendulumResult {
 }
 
 /// Trains every seed (in parallel on the rayon pool) and reports each.
-pub fn run(seeds: &[u64]) -> anyhow::Result<Vec<PendulumResult>> {
+pub fn run(seeds: &[u64], precision: Precision) -> anyhow::Result<Vec<PendulumResult>> {
     seeds
         .par_iter()
         .map(|&seed| {
-            let config = pendulum_config(seed);
+            let config = pendulum_config(seed, precision);
             let (mut env, mut eval_env) = (Pendulum::new(), Pendulum::new());
             let mut sink = MemorySink::default();
             let outcome = train(&mut env, &mut eval_env, &[], &config, &mut sink)?;
