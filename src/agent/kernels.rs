@@ -31,12 +31,11 @@ fn contiguous_f32_mut<'a>(storage: &'a mut CpuStorage, layout: &Layout, what: &s
 
 /// The address of a tensor's storage, to refuse a kernel whose output is also an input (the
 /// output is locked for writing while the inputs are read).
-fn storage_address(tensor: &Tensor) -> usize {
+fn storage_address(tensor: &Tensor) -> Option<usize> {
     let (storage, _) = tensor.storage_and_layout();
     match &*storage {
-        Storage::Cpu(CpuStorage::F32(values)) => values.as_ptr() as usize,
-        Storage::Cpu(CpuStorage::BF16(values)) => values.as_ptr() as usize,
-        _ => 0,
+        Storage::Cpu(CpuStorage::F32(values)) => Some(values.as_ptr() as usize),
+        _ => None,
     }
 }
 
@@ -74,7 +73,7 @@ where
     F: Fn(&mut [f32], &[&[f32]]) -> Result<()>,
 {
     let out = storage_address(output);
-    if inputs.iter().any(|t| storage_address(t) == out) {
+    if out.is_some() && inputs.iter().any(|t| storage_address(t) == out) {
         bail!("{name}: an input shares the output's storage");
     }
     output.inplace_op1(&Apply { name, inputs, kernel })

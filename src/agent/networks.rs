@@ -27,6 +27,8 @@ pub struct Param {
     state: Tensor,
     /// The value: a view of the state's first `len` elements, shaped `dims`.
     value: Tensor,
+    /// A matrix's value read transposed (a view made once; the input gradient's operand).
+    value_t: Option<Tensor>,
     /// The bf16 copy that bf16 products read (weights of bf16 networks).
     mirror: Option<Mirror>,
     len: usize,
@@ -43,8 +45,14 @@ impl Param {
         }
         let stored = state.len();
         let state = Tensor::from_vec(state, stored, device)?;
+        let (value, value_t) = Param::views(&state, len, dims)?;
+        Ok(Param { state, value, value_t, mirror, len, dims: dims.to_vec() })
+    }
+
+    fn views(state: &Tensor, len: usize, dims: &[usize]) -> Result<(Tensor, Option<Tensor>)> {
         let value = state.narrow(0, 0, len)?.reshape(dims)?;
-        Ok(Param { state, value, mirror, len, dims: dims.to_vec() })
+        let value_t = if dims.len() == 2 { Some(value.t()?) } else { None };
+        Ok((value, value_t))
     }
 
     /// The value (a view into the state).
@@ -57,13 +65,13 @@ impl Param {
         self.value.flatten_all()?.to_vec1::<f32>()
     }
 
-    /// How a product reads this parameter as its right-hand side.
-    fn as_weights<'a>(&'a self, transposed: bool, precision: Precision, transposed_value: &'a Tensor) -> Weights<'a> {
-        match (precision, &self.mirror) {
+    /// How a product reads this parameter (a matrix) as its right-hand side.
+    fn as_weights(&self, transposed: bool, precision: Precision) -> Result<Weights<'_>> {
+        Ok(match (precision, &self.mirror) {
             (Precision::Bf16, Some(mirror)) => Weights::Mirror { mirror, transposed },
-            _ if transposed => Weights::Tensor(transposed_value),
+            _ if transposed => Weights::Tensor(self.value_t.as_ref().ok_or_else(|| candle_core::Error::Msg("a vector read as a matrix".into()))?),
             _ => Weights::Tensor(&self.value),
-        }
+        })
     }
 
     fn refresh_mirror(&self, value: &[f32]) {
@@ -99,7 +107,7 @@ impl Param {
         }
         self.refresh_mirror(&values[..self.len]);
         self.state = Tensor::from_vec(values, stored, self.state.device())?;
-        self.value = self.state.narrow(0, 0, self.len)?.reshape(self.dims.as_slice())?;
+        (self.value, self.value_t) = Param::views(&self.state, self.len, &self.dims)?;
         Ok(())
     }
 
@@ -120,8 +128,6 @@ pub struct DenseGrad {
 pub struct Dense {
     pub weight: Param,
     pub bias: Param,
-    /// `W` read transposed (the input gradient), a view made once.
-    weight_t: Tensor,
     site: Site,
     precision: Precision,
 }
@@ -136,8 +142,7 @@ impl Dense {
     }
 
     fn from_params(weight: Param, bias: Param, precision: Precision) -> Result<Dense> {
-        let weight_t = weight.value().t()?;
-        Ok(Dense { weight, bias, weight_t, site: Site::default(), precision })
+        Ok(Dense { weight, bias, site: Site::default(), precision })
     }
 
     pub fn fan_in(&self) -> usize {
@@ -150,7 +155,7 @@ impl Dense {
 
     /// `out ← x W + b`, then ReLU if `relu` (one product with its epilogue).
     pub fn forward_into(&self, x: &Tensor, out: &Tensor, relu: bool) -> Result<()> {
-        let weights = self.weight.as_weights(false, self.precision, &self.weight_t);
+        let weights = self.weight.as_weights(false, self.precision)?;
         self.site.product(out, x, weights, Some(self.bias.value()), relu, self.precision)
     }
 
@@ -162,7 +167,7 @@ impl Dense {
 
     /// `dx ← dz Wᵀ`, the gradient at the layer's input.
     fn input_grad_into(&self, dz: &Tensor, dx: &Tensor) -> Result<()> {
-        let weights = self.weight.as_weights(true, self.precision, &self.weight_t);
+        let weights = self.weight.as_weights(true, self.precision)?;
         self.site.product(dx, dz, weights, None, false, self.precision)
     }
 
