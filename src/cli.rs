@@ -194,7 +194,7 @@ enum BenchCommand {
         /// Timed updates per thread count.
         #[arg(long, default_value_t = 200)]
         updates: usize,
-        /// Thread counts to measure, each in a process of its own with RAYON_NUM_THREADS set.
+        /// Thread counts to measure, each in a process of its own (a rayon pool of that size).
         #[arg(long, value_delimiter = ',', default_value = "1,2")]
         threads: Vec<usize>,
         /// Observation size (63: a two-joint task with the paper's goal observation).
@@ -380,16 +380,15 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             for n in threads {
                 if in_child {
-                    let result = bench::update::run(&config, obs, 9, updates, 20)?;
+                    let result = bench::update::run(&config, obs, 9, updates, 20, n)?;
                     println!("{:>7}  {:>9.1}  {:>7.1}", result.threads, result.updates_per_second, result.gflops());
                     continue;
                 }
-                // candle sizes its matrix-multiply parallelism from RAYON_NUM_THREADS when it
-                // starts, so each thread count runs in a process of its own.
+                // Each thread count in a process of its own, so one measurement leaves nothing
+                // (pools, caches, oneDNN's kernels) to the next.
                 let status = std::process::Command::new(std::env::current_exe()?)
                     .args(["bench", "update", "--updates", &updates.to_string(), "--threads", &n.to_string(), "--obs", &obs.to_string()])
                     .args(["--precision", config.precision.name()])
-                    .env("RAYON_NUM_THREADS", n.to_string())
                     .env(UPDATE_BENCH_CHILD, "1")
                     .status()?;
                 anyhow::ensure!(status.success(), "the {n}-thread measurement failed");

@@ -63,8 +63,14 @@ fn random_batches(obs: usize, act: usize, batch: usize, count: usize, seed: u64)
     (0..count).map(|_| Ok(buffer.sample(batch, 0.0, &mut rng)?)).collect()
 }
 
-/// Times `updates` updates (after `warmup` untimed ones) on the rayon pool as configured.
-pub fn run(config: &SacConfig, obs: usize, act: usize, updates: usize, warmup: usize) -> anyhow::Result<UpdateBench> {
+/// Times `updates` updates (after `warmup` untimed ones) on a rayon pool of `threads` threads,
+/// as a sweep runs them (the whole update on the pool, the critics split across it).
+pub fn run(config: &SacConfig, obs: usize, act: usize, updates: usize, warmup: usize, threads: usize) -> anyhow::Result<UpdateBench> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+    pool.install(|| run_on_this_pool(config, obs, act, updates, warmup))
+}
+
+fn run_on_this_pool(config: &SacConfig, obs: usize, act: usize, updates: usize, warmup: usize) -> anyhow::Result<UpdateBench> {
     let batches = random_batches(obs, act, config.batch_size, 64, 1)?;
     let mut agent = Sac::new(obs, act, config.clone(), 0)?;
     for batch in batches.iter().cycle().take(warmup) {
