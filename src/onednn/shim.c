@@ -19,7 +19,8 @@ typedef struct ks_matmul {
     dnnl_primitive_desc_t pd;
     dnnl_primitive_t prim;
     dnnl_stream_t stream;
-    dnnl_memory_t src, weights, bias, dst;
+    dnnl_memory_t src, weights, bias, dst, scratchpad;
+    void *scratchpad_buffer;
     int has_bias;
 } ks_matmul;
 
@@ -55,6 +56,8 @@ void ks_matmul_destroy(ks_matmul *plan) {
     if (plan->weights) dnnl_memory_destroy(plan->weights);
     if (plan->bias) dnnl_memory_destroy(plan->bias);
     if (plan->dst) dnnl_memory_destroy(plan->dst);
+    if (plan->scratchpad) dnnl_memory_destroy(plan->scratchpad);
+    free(plan->scratchpad_buffer);
     if (plan->stream) dnnl_stream_destroy(plan->stream);
     if (plan->prim) dnnl_primitive_destroy(plan->prim);
     if (plan->pd) dnnl_primitive_desc_destroy(plan->pd);
@@ -86,6 +89,9 @@ ks_matmul *ks_matmul_create(int64_t m, int64_t n, int64_t k, int bf16_inputs,
     dnnl_matmul_desc_t desc;
     TRY(dnnl_matmul_desc_init(&desc, &src_md, &wei_md, with_bias ? &bias_md : NULL, &dst_md), "dnnl_matmul_desc_init");
     TRY(dnnl_primitive_attr_create(&attr), "dnnl_primitive_attr_create");
+    // Each plan owns its scratch memory: with the library's shared scratchpad, plans run from
+    // two threads at once (the twin critics) would share, and serialise on, one buffer.
+    TRY(dnnl_primitive_attr_set_scratchpad_mode(attr, dnnl_scratchpad_mode_user), "scratchpad mode");
     if (relu) {
         TRY(dnnl_post_ops_create(&post_ops), "dnnl_post_ops_create");
         TRY(dnnl_post_ops_append_eltwise(post_ops, 1.0f, dnnl_eltwise_relu, 0.0f, 0.0f), "ReLU post-op");
@@ -98,6 +104,16 @@ ks_matmul *ks_matmul_create(int64_t m, int64_t n, int64_t k, int bf16_inputs,
     TRY(dnnl_memory_create(&plan->weights, &wei_md, engine, DNNL_MEMORY_NONE), "weights memory");
     TRY(dnnl_memory_create(&plan->dst, &dst_md, engine, DNNL_MEMORY_NONE), "destination memory");
     if (with_bias) TRY(dnnl_memory_create(&plan->bias, &bias_md, engine, DNNL_MEMORY_NONE), "bias memory");
+    const dnnl_memory_desc_t *scratch_md = dnnl_primitive_desc_query_md(plan->pd, dnnl_query_scratchpad_md, 0);
+    size_t scratch_size = scratch_md ? dnnl_memory_desc_get_size(scratch_md) : 0;
+    if (scratch_size > 0) {
+        plan->scratchpad_buffer = aligned_alloc(64, (scratch_size + 63) / 64 * 64);
+        if (plan->scratchpad_buffer == NULL) {
+            snprintf(error, error_len, "out of memory for a scratchpad of %zu bytes", scratch_size);
+            goto fail;
+        }
+        TRY(dnnl_memory_create(&plan->scratchpad, scratch_md, engine, plan->scratchpad_buffer), "scratchpad memory");
+    }
     plan->has_bias = with_bias;
     if (post_ops) dnnl_post_ops_destroy(post_ops);
     dnnl_primitive_attr_destroy(attr);
@@ -128,13 +144,13 @@ int ks_matmul_execute(ks_matmul *plan, const void *src, const void *weights, con
     if (dnnl_memory_set_data_handle(plan->src, (void *)src) != dnnl_success) return -1;
     if (dnnl_memory_set_data_handle(plan->weights, (void *)weights) != dnnl_success) return -2;
     if (dnnl_memory_set_data_handle(plan->dst, dst) != dnnl_success) return -3;
-    dnnl_exec_arg_t args[4] = {
-        {DNNL_ARG_SRC, plan->src}, {DNNL_ARG_WEIGHTS, plan->weights}, {DNNL_ARG_DST, plan->dst}, {DNNL_ARG_BIAS, plan->bias}};
+    dnnl_exec_arg_t args[5] = {{DNNL_ARG_SRC, plan->src}, {DNNL_ARG_WEIGHTS, plan->weights}, {DNNL_ARG_DST, plan->dst}};
     int nargs = 3;
     if (plan->has_bias) {
         if (dnnl_memory_set_data_handle(plan->bias, (void *)bias) != dnnl_success) return -4;
-        nargs = 4;
+        args[nargs++] = (dnnl_exec_arg_t){DNNL_ARG_BIAS, plan->bias};
     }
+    if (plan->scratchpad) args[nargs++] = (dnnl_exec_arg_t){DNNL_ARG_SCRATCHPAD, plan->scratchpad};
     dnnl_status_t status = dnnl_primitive_execute(plan->prim, plan->stream, nargs, args);
     if (status != dnnl_success) return (int)status;
     status = dnnl_stream_wait(plan->stream);
