@@ -1,12 +1,33 @@
 #!/usr/bin/env bash
 # Sets up a fresh Debian machine for kitchen-sac. Idempotent; run as root (or with sudo).
+#   scripts/setup.sh                    steps 1 and 2: what the default build (MuJoCo 2.2.2) needs
+#   scripts/setup.sh --mujoco 3.3.7     also step 3: what `--features mujoco-3` needs
 #  1. System packages: libmujoco-dev (MuJoCo 2.2.2, headers and library), libhdf5-dev and
 #     pkg-config (Minari / D4RL demonstration files), a C toolchain, Python's pip (to fetch the
 #     model files from PyPI).
 #  2. The kitchen model: the kitchen_franka folder of the gymnasium-robotics 1.4.2 wheel,
 #     checked against its sha256, extracted with its layout unchanged to assets/kitchen_franka
 #     (git-ignored; KITCHEN_SAC_MODEL_DIR overrides where the program looks).
+#  3. With --mujoco 3.3.7 only: MuJoCo 3.3.7's shared library and headers from the mujoco==3.3.7
+#     wheel on PyPI, checked against its sha256, into third_party/mujoco-3.3.7/{lib,include}
+#     (git-ignored; nothing is installed system-wide). build.rs links that folder and records it
+#     as the binary's run path, so no LD_LIBRARY_PATH is needed.
 set -euo pipefail
+
+mujoco=""
+while [ "$#" -gt 0 ]; do
+  case "$1" in
+    --mujoco)
+      mujoco="${2:-}"; shift 2 || true
+      case "$mujoco" in
+        3.3.7) ;;
+        2.2.2) mujoco="" ;; # the default: Debian's libmujoco-dev
+        *) printf 'setup: --mujoco takes 3.3.7 (or 2.2.2, the default), not %s\n' "${mujoco:-nothing}"; exit 2 ;;
+      esac ;;
+    -h|--help) sed -n '2,4p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    *) printf 'setup: unknown argument %s (try --help)\n' "$1"; exit 2 ;;
+  esac
+done
 
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 wheel_name="gymnasium_robotics-1.4.2-py3-none-any.whl"
@@ -42,24 +63,22 @@ fi
 test -f /usr/include/mujoco/mujoco.h || { say "libmujoco-dev installed but /usr/include/mujoco/mujoco.h is missing"; exit 1; }
 
 # --- 2. the kitchen model -----------------------------------------------------------------
-if [ -f "$stamp" ]; then
-  say "kitchen model present in $model_dir"
-  exit 0
-fi
 download="$(mktemp -d)"
 trap 'rm -rf "$download"' EXIT
-say "downloading $wheel_name from PyPI"
-pip_flags=(download --no-deps --only-binary=:all: --dest "$download" gymnasium-robotics==1.4.2)
-python3 -m pip "${pip_flags[@]}" -q
-wheel="$download/$wheel_name"
-test -f "$wheel" || { say "pip did not produce $wheel_name"; exit 1; }
-actual="$(sha256sum "$wheel" | cut -d' ' -f1)"
-if [ "$actual" != "$wheel_sha256" ]; then
-  say "sha256 mismatch for $wheel_name: expected $wheel_sha256, got $actual"; exit 1
-fi
-rm -rf "$model_dir.partial"
-mkdir -p "$model_dir.partial"
-python3 - "$wheel" "$model_dir.partial" <<'PY'
+if [ -f "$stamp" ]; then
+  say "kitchen model present in $model_dir"
+else
+  say "downloading $wheel_name from PyPI"
+  python3 -m pip download --no-deps --only-binary=:all: --dest "$download" -q gymnasium-robotics==1.4.2
+  wheel="$download/$wheel_name"
+  test -f "$wheel" || { say "pip did not produce $wheel_name"; exit 1; }
+  actual="$(sha256sum "$wheel" | cut -d' ' -f1)"
+  if [ "$actual" != "$wheel_sha256" ]; then
+    say "sha256 mismatch for $wheel_name: expected $wheel_sha256, got $actual"; exit 1
+  fi
+  rm -rf "$model_dir.partial"
+  mkdir -p "$model_dir.partial"
+  python3 - "$wheel" "$model_dir.partial" <<'PY'
 import sys, zipfile, pathlib
 wheel, out = sys.argv[1], pathlib.Path(sys.argv[2])
 prefix = "gymnasium_robotics/envs/assets/kitchen_franka/"
@@ -71,7 +90,52 @@ with zipfile.ZipFile(wheel) as z:
         target.write_bytes(z.read(name))
 print(f"setup: extracted {len(names)} files")
 PY
-rm -rf "$model_dir"
-mv "$model_dir.partial" "$model_dir"
-touch "$stamp"
-say "kitchen model ready in $model_dir"
+  rm -rf "$model_dir"
+  mv "$model_dir.partial" "$model_dir"
+  touch "$stamp"
+  say "kitchen model ready in $model_dir"
+fi
+
+# --- 3. MuJoCo 3.3.7 (only with --mujoco 3.3.7) ---------------------------------------------
+[ -n "$mujoco" ] || exit 0
+# The file pip picks for CPython 3.11 on x86-64 Linux, asked for by tag so that any local
+# Python fetches the same file. The library in it needs glibc >= 2.28 (manylinux_2_28).
+mujoco_wheel="mujoco-3.3.7-cp311-cp311-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl"
+mujoco_sha256="9371506f0df2d82152685fc8d38465843abcea8d371745ea7c125001e8f3f2d8"
+mujoco_dir="$repo/third_party/mujoco-3.3.7"
+mujoco_stamp="$mujoco_dir/.extracted-from-$mujoco_sha256"
+if [ -f "$mujoco_stamp" ]; then
+  say "MuJoCo 3.3.7 present in $mujoco_dir"
+  exit 0
+fi
+say "downloading $mujoco_wheel from PyPI"
+python3 -m pip download --no-deps --only-binary=:all: --dest "$download" -q \
+  --implementation cp --python-version 3.11 --abi cp311 --platform manylinux_2_28_x86_64 mujoco==3.3.7
+wheel="$download/$mujoco_wheel"
+test -f "$wheel" || { say "pip did not produce $mujoco_wheel"; exit 1; }
+actual="$(sha256sum "$wheel" | cut -d' ' -f1)"
+if [ "$actual" != "$mujoco_sha256" ]; then
+  say "sha256 mismatch for $mujoco_wheel: expected $mujoco_sha256, got $actual"; exit 1
+fi
+rm -rf "$mujoco_dir.partial"
+mkdir -p "$mujoco_dir.partial"
+python3 - "$wheel" "$mujoco_dir.partial" <<'PY'
+import sys, zipfile, pathlib
+wheel, out = sys.argv[1], pathlib.Path(sys.argv[2])
+with zipfile.ZipFile(wheel) as z:
+    wanted = {"mujoco/libmujoco.so.3.3.7": "lib/libmujoco.so.3.3.7"}
+    for name in z.namelist():
+        if name.startswith("mujoco/include/mujoco/") and name.endswith(".h"):
+            wanted[name] = "include/" + name[len("mujoco/include/"):]
+        elif name.startswith("mujoco-3.3.7.dist-info/licenses/") and not name.endswith("/"):
+            wanted[name] = pathlib.PurePath(name).name
+    for name, target in wanted.items():
+        path = out / target
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(z.read(name))
+print(f"setup: extracted libmujoco.so.3.3.7 and {sum(t.startswith('include/') for t in wanted.values())} headers")
+PY
+rm -rf "$mujoco_dir"
+mv "$mujoco_dir.partial" "$mujoco_dir"
+touch "$mujoco_stamp"
+say "MuJoCo 3.3.7 ready in $mujoco_dir (build with --features mujoco-3)"
