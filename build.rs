@@ -1,30 +1,75 @@
-//! Links libmujoco and, with the `regenerate-bindings` feature, regenerates the FFI bindings.
+//! Links the MuJoCo backend chosen by the crate's features and, with `regenerate-bindings`,
+//! regenerates the FFI bindings.
 //!
-//! By default the crate uses the committed bindings for Debian's MuJoCo 2.2.2
-//! (`src/sim/bindings_2_2_2.rs`), so a build needs no libclang. Struct layouts differ between
-//! MuJoCo releases, so pointing the crate at another release means regenerating:
+//! - Default: Debian's `libmujoco-dev` 2.2.2 (`-lmujoco` from the multiarch lib dir), with the
+//!   committed bindings `src/sim/bindings_2_2_2.rs`.
+//! - `--features mujoco-3`: MuJoCo 3.3.7 from the `mujoco==3.3.7` wheel on PyPI, unpacked by
+//!   `scripts/setup.sh --mujoco 3.3.7` into `third_party/mujoco-3.3.7/{lib,include}`, with the
+//!   committed bindings `src/sim/bindings_3_3_7.rs`. The library is linked by its file name
+//!   (`libmujoco.so.3.3.7`, so Debian's `libmujoco.so` can never be picked instead) and its folder
+//!   is written into the binary's run path, so no `LD_LIBRARY_PATH` is needed.
+//!   `MUJOCO_LIB_DIR` names another folder holding `libmujoco.so.3.3.7`.
+//!
+//! Neither build needs libclang. Struct layouts differ between MuJoCo releases, so pointing the
+//! crate at another release means regenerating the bindings (`scripts/regenerate-bindings.sh`):
 //!
 //! ```text
-//! MUJOCO_INCLUDE_DIR=/opt/mujoco-3.3.7/include MUJOCO_LIB_DIR=/opt/mujoco-3.3.7/lib \
+//! MUJOCO_INCLUDE_DIR=/opt/mujoco/include MUJOCO_LIB_DIR=/opt/mujoco/lib \
 //!     cargo build --release --features regenerate-bindings
 //! ```
+
+use std::path::PathBuf;
+
+/// The 3.x release the `mujoco-3` feature builds against (its committed bindings' version).
+const MUJOCO_3: &str = "3.3.7";
 
 fn main() {
     println!("cargo:rerun-if-changed=build.rs");
     println!("cargo:rerun-if-env-changed=MUJOCO_LIB_DIR");
     println!("cargo:rerun-if-env-changed=MUJOCO_INCLUDE_DIR");
-    if let Ok(dir) = std::env::var("MUJOCO_LIB_DIR") {
-        println!("cargo:rustc-link-search=native={dir}");
-        // A MuJoCo outside the loader's default paths must still be found at run time.
-        println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}");
+    if cfg!(feature = "mujoco-3") {
+        link_mujoco_3();
+    } else {
+        if let Ok(dir) = std::env::var("MUJOCO_LIB_DIR") {
+            println!("cargo:rustc-link-search=native={dir}");
+            // A MuJoCo outside the loader's default paths must still be found at run time.
+            println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}");
+        }
+        // Debian ships no pkg-config file for libmujoco; the library sits in the multiarch dir.
+        println!("cargo:rustc-link-lib=dylib=mujoco");
     }
-    // Debian ships no pkg-config file for libmujoco; the library sits in the multiarch dir.
-    println!("cargo:rustc-link-lib=dylib=mujoco");
 
     #[cfg(feature = "regenerate-bindings")]
     regenerate_bindings();
 
     embed_git_commit();
+}
+
+/// The folder `scripts/setup.sh --mujoco 3.3.7` unpacks MuJoCo 3.3.7 into.
+fn mujoco_3_dir() -> PathBuf {
+    PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").unwrap()).join("third_party").join(format!("mujoco-{MUJOCO_3}"))
+}
+
+fn link_mujoco_3() {
+    let lib_dir = std::env::var("MUJOCO_LIB_DIR").map(PathBuf::from).unwrap_or_else(|_| mujoco_3_dir().join("lib"));
+    let file = format!("libmujoco.so.{MUJOCO_3}");
+    let library = lib_dir.join(&file);
+    println!("cargo:rerun-if-changed={}", library.display());
+    if !library.is_file() {
+        panic!(
+            "\n\nthe `mujoco-3` feature builds against MuJoCo {MUJOCO_3}, but {} does not exist.\n\
+             Run `scripts/setup.sh --mujoco {MUJOCO_3}` (it unpacks the mujoco=={MUJOCO_3} wheel from PyPI into \
+             third_party/mujoco-{MUJOCO_3}), or set MUJOCO_LIB_DIR to a folder holding {file}.\n\n",
+            library.display()
+        );
+    }
+    // Absolute, so the binary finds the library wherever it is run from.
+    let lib_dir = lib_dir.canonicalize().unwrap_or(lib_dir);
+    println!("cargo:rustc-link-search=native={}", lib_dir.display());
+    // `-l:libmujoco.so.3.3.7`: the exact file, never another release's `libmujoco.so` that a
+    // dependency's search path (e.g. the multiarch lib dir) might put first.
+    println!("cargo:rustc-link-lib=dylib:+verbatim={file}");
+    println!("cargo:rustc-link-arg=-Wl,-rpath,{}", lib_dir.display());
 }
 
 /// The commit the binary is built from, for run manifests (`unknown` outside a git checkout).
@@ -46,7 +91,8 @@ fn embed_git_commit() {
 
 #[cfg(feature = "regenerate-bindings")]
 fn regenerate_bindings() {
-    let include_dir = std::env::var("MUJOCO_INCLUDE_DIR").unwrap_or_else(|_| "/usr/include".into());
+    let default_include = if cfg!(feature = "mujoco-3") { mujoco_3_dir().join("include").display().to_string() } else { "/usr/include".into() };
+    let include_dir = std::env::var("MUJOCO_INCLUDE_DIR").unwrap_or(default_include);
     let header = std::path::Path::new(&include_dir).join("mujoco").join("mujoco.h");
     assert!(
         header.is_file(),

@@ -8,10 +8,12 @@
 //! - Joints, sites and actuators are looked up by name ([`Model::joint`], [`Model::site`],
 //!   [`Model::actuator`]); nothing in the crate hard-codes a MuJoCo index.
 //!
-//! The bindings are generated from Debian's MuJoCo 2.2.2 headers and committed. Only API that
-//! 2.2.2 and 3.x share is used, so regenerating them against an official 3.x release (see
-//! `build.rs`) is enough to run on it. At load time the library's `mj_version()` is checked
-//! against the headers the bindings came from, because struct layouts differ between releases.
+//! The physics backend is chosen at build time ([`backend`] names it): Debian's MuJoCo 2.2.2 by
+//! default, MuJoCo 3.3.7 from the PyPI wheel with the `mujoco-3` feature. The bindings of each
+//! are generated once from its headers and committed (`bindings_2_2_2.rs`, `bindings_3_3_7.rs`,
+//! see `build.rs`). Only API that 2.2.2 and 3.x share is used, so the same code drives both. At
+//! load time the library's `mj_version()` is checked against the headers the bindings came
+//! from, because struct layouts differ between releases.
 //!
 //! Not here: anything about the kitchen, tasks, observations or actions (see `crate::env`).
 
@@ -30,15 +32,33 @@ pub enum SimError {
     #[error("MuJoCo could not load the model {path}: {message}")]
     Load { path: PathBuf, message: String },
     #[error(
-        "the MuJoCo library is version {library} but the bindings were generated from version \
-         {headers} headers; rebuild with `--features regenerate-bindings` and MUJOCO_INCLUDE_DIR \
-         pointing at that release's headers (see build.rs)"
+        "the MuJoCo library loaded at run time is version {library}, but this build's bindings \
+         ({backend}) were generated from version {headers} headers, and struct layouts differ \
+         between releases. Build the backend that matches the library (default: Debian's \
+         libmujoco-dev 2.2.2; `--features mujoco-3` after `scripts/setup.sh --mujoco 3.3.7`), or \
+         regenerate the bindings for it (`scripts/regenerate-bindings.sh`, see build.rs)"
     )]
-    VersionMismatch { library: i32, headers: i32 },
+    VersionMismatch { library: i32, headers: i32, backend: &'static str },
     #[error("the model {path} has no {kind} named {name:?}")]
     UnknownName { path: PathBuf, kind: &'static str, name: String },
     #[error("{what} has length {got}, but the model needs {expected}")]
     Length { what: &'static str, expected: usize, got: usize },
+}
+
+/// Where this build's MuJoCo comes from, fixed at build time by the `mujoco-3` feature (or
+/// wherever `MUJOCO_LIB_DIR` pointed, when the bindings were regenerated for the default build).
+pub const BACKEND_SOURCE: &str = if cfg!(feature = "mujoco-3") {
+    "PyPI wheel"
+} else if cfg!(feature = "regenerate-bindings") {
+    "regenerated bindings"
+} else {
+    "Debian libmujoco-dev"
+};
+
+/// The physics backend this binary runs on, name and version, e.g. "MuJoCo 3.3.7 (PyPI wheel)"
+/// or "MuJoCo 2.2.2 (Debian libmujoco-dev)"; the version is the loaded library's own.
+pub fn backend() -> String {
+    format!("MuJoCo {} ({BACKEND_SOURCE})", library_version_string())
 }
 
 /// The version of the MuJoCo library loaded at run time, e.g. 222 for 2.2.2.
@@ -67,6 +87,6 @@ pub fn check_version() -> Result<(), SimError> {
     if library == headers {
         Ok(())
     } else {
-        Err(SimError::VersionMismatch { library, headers })
+        Err(SimError::VersionMismatch { library, headers, backend: BACKEND_SOURCE })
     }
 }
