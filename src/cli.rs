@@ -274,6 +274,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             for gap in &report.gaps {
                 eprintln!("gap: {gap}");
             }
+            for warning in &report.warnings {
+                eprintln!("WARNING: {warning}");
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Sweep { config, jobs, shard, resume: _, fresh, dry_run, out } => {
@@ -311,8 +314,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let config = KitchenConfig::preset(Preset::Gymnasium, vec![Task::Microwave]);
             let kitchen = Arc::new(KitchenModel::load_default(config.gravity).context("loading the kitchen model")?);
             eprintln!(
-                "MuJoCo {}; {episodes} episode(s) of {} steps of each kind per thread, interleaved",
-                kitchen_sac::sim::library_version_string(),
+                "{}; {episodes} episode(s) of {} steps of each kind per thread, interleaved",
+                kitchen_sac::sim::backend(),
                 config.max_episode_steps
             );
             let rows = bench::env::run(kitchen, episodes, threads)?;

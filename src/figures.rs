@@ -16,6 +16,9 @@
 //!
 //! Every figure is written as PNG and SVG; text uses an embedded DejaVu Sans. A run whose files
 //! are missing is listed as a gap in the report and named on the figures it is missing from.
+//! The physics backend (the MuJoCo release in each run's manifest) is on every figure's title
+//! and in the report; a folder whose runs were simulated on different releases is flagged on
+//! the titles, in the report and as a warning, because their results are not comparable.
 //!
 //! Not for: computing the statistics (see `crate::stats`) or running anything.
 
@@ -108,6 +111,32 @@ struct Run {
 pub struct FiguresReport {
     pub files: Vec<PathBuf>,
     pub gaps: Vec<String>,
+    /// What the caller must tell the user, e.g. that the runs used different MuJoCo releases.
+    pub warnings: Vec<String>,
+}
+
+/// The physics backends of some runs, "MuJoCo <version>" from each manifest, with run counts.
+fn backends<'a>(runs: impl IntoIterator<Item = &'a Run>) -> BTreeMap<String, usize> {
+    let mut counts = BTreeMap::new();
+    for run in runs {
+        *counts.entry(format!("MuJoCo {}", run.manifest.mujoco_version)).or_insert(0) += 1;
+    }
+    counts
+}
+
+/// What a title says about the backends of its runs: ", MuJoCo 2.2.2", or a loud mark when
+/// they differ.
+fn backend_label(backends: &BTreeMap<String, usize>) -> String {
+    match backends.len() {
+        0 => String::new(),
+        1 => format!(", {}", backends.keys().next().unwrap()),
+        _ => format!(" — MIXED BACKENDS: {}", backends.keys().cloned().collect::<Vec<_>>().join(" + ")),
+    }
+}
+
+/// "MuJoCo 2.2.2: 12 runs, MuJoCo 3.3.7: 6 runs".
+fn backend_counts(backends: &BTreeMap<String, usize>) -> String {
+    backends.iter().map(|(b, n)| format!("{b}: {n} run{}", if *n == 1 { "" } else { "s" })).collect::<Vec<_>>().join(", ")
 }
 
 fn register_font() {
@@ -526,6 +555,16 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
     let mut files = Vec::new();
     let synthetic = runs.iter().any(|r| r.manifest.demonstrations.as_ref().is_some_and(|d| d.synthetic));
     let demo_label = if synthetic { " (synthetic scripted demonstrations)" } else { "" };
+    let all_backends = backends(&runs);
+    let mut warnings = Vec::new();
+    if all_backends.len() > 1 {
+        warnings.push(format!(
+            "{}: MIXED BACKENDS: these runs were simulated on different MuJoCo releases ({}); their physics differ after \
+             contact, so the figures and REPORT.md pool results that are not comparable (both say so)",
+            folder.display(),
+            backend_counts(&all_backends)
+        ));
+    }
 
     let mut groups: BTreeMap<(Task, Method), Vec<&Run>> = BTreeMap::new();
     for run in runs.iter().filter(|r| !r.episodes.is_empty()) {
@@ -539,8 +578,9 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
         };
         let missing: Vec<String> = runs.iter().filter(|r| r.spec.task == *task && r.spec.method == *method && r.episodes.is_empty()).map(|r| format!("seed {}", r.spec.seed)).collect();
         let title = format!(
-            "{}{task}, {method}{demo_label}{}",
+            "{}{task}, {method}{demo_label}{}{}",
             paper_figure(*method, *task).map(|n| format!("Paper Figure {n}: ")).unwrap_or_default(),
+            backend_label(&backends(group.iter().copied())),
             if missing.is_empty() { String::new() } else { format!(" — missing: {}", missing.join(", ")) }
         );
         render!(files, out, stem, (1400, 1000), |root| draw_training(&root, &title, group, options.ema_alpha));
@@ -551,19 +591,62 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
     for task in &tasks {
         let by_method: Vec<(Method, Vec<&Run>)> = Method::ALL.iter().filter_map(|m| groups.get(&(*task, *m)).map(|g| (*m, g.clone()))).collect();
         let stem = format!("success-{}", task.slug());
-        let title = format!("{task}: success rate of the three methods{demo_label}");
+        let title = format!("{task}: success rate of the three methods{demo_label}{}", backend_label(&backends(by_method.iter().flat_map(|(_, g)| g.iter().copied()))));
         render!(files, out, stem, (1600, 700), |root| draw_comparison(&root, &title, &by_method, options));
         comparisons.push((*task, stem));
     }
     let scores = final_scores(&runs, options.resamples);
-    let final_title = format!("Final success per method and task{demo_label}");
+    let final_title = format!("Final success per method and task{demo_label}{}", backend_label(&all_backends));
     render!(files, out, "final-success", (1300, 700), |root| draw_final(&root, &final_title, &scores));
 
     let report = report(folder, &runs, &gaps, &training, &comparisons, options)?;
     let report_path = folder.join("REPORT.md");
     crate::atomic_file::write_atomically(&report_path, |w| std::io::Write::write_all(w, report.as_bytes()))?;
     files.push(report_path);
-    Ok(FiguresReport { files, gaps })
+    Ok(FiguresReport { files, gaps, warnings })
+}
+
+/// The report's section on the physics backend: one line, or a loud warning and which run used
+/// which release when they differ.
+fn backend_section(runs: &[Run]) -> String {
+    let all = backends(runs);
+    let mut out = String::from("## Physics backend
+
+");
+    if all.len() <= 1 {
+        let backend = all.keys().next().cloned().unwrap_or_else(|| "unknown".into());
+        let which = if runs.len() == 1 { "The one run was".to_string() } else { format!("All {} runs were", runs.len()) };
+        out += &format!("{which} simulated on {backend} (from each run's `manifest.json`).
+
+");
+        return out;
+    }
+    out += &format!(
+        "**WARNING: MIXED BACKENDS.** These runs were simulated on different MuJoCo releases ({}). Their physics \
+         differ after contact, so the tables and figures below pool results that are not comparable; compare \
+         results only within one backend (the table's last column says which rows mix them).
+
+",
+        backend_counts(&all)
+    );
+    for backend in all.keys() {
+        let mut seeds: BTreeMap<(Task, Method), Vec<u64>> = BTreeMap::new();
+        for run in runs.iter().filter(|r| format!("MuJoCo {}", r.manifest.mujoco_version) == *backend) {
+            seeds.entry((run.spec.task, run.spec.method)).or_default().push(run.spec.seed);
+        }
+        let groups: Vec<String> = seeds
+            .iter_mut()
+            .map(|((task, method), seeds)| {
+                seeds.sort_unstable();
+                let seeds: Vec<String> = seeds.iter().map(u64::to_string).collect();
+                format!("{task} / {method} (seed{} {})", if seeds.len() == 1 { "" } else { "s" }, seeds.join(", "))
+            })
+            .collect();
+        out += &format!("- {backend}: {}
+", groups.join("; "));
+    }
+    out + "
+"
 }
 
 fn cell(values: &[f64], resamples: usize) -> String {
@@ -588,6 +671,7 @@ fn report(folder: &Path, runs: &[Run], gaps: &[String], training: &[(Task, Metho
     let mut out = format!("# Sweep `{name}`
 
 ");
+    out += &backend_section(runs);
     let mut sources: Vec<String> = runs
         .iter()
         .filter_map(|r| r.manifest.demonstrations.as_ref().map(|d| format!("{}: {} — {} ({} episodes, {} transitions, content hash {}){}", r.spec.task, d.source, d.generator, d.episodes, d.transitions, &d.content_hash[..16], if d.synthetic { " — **SYNTHETIC** scripted demonstrations, not the paper's human teleoperation" } else { "" })))
@@ -614,8 +698,8 @@ Share of successful episodes in each phase and over the last 100 episodes: mean 
 ",
         options.resamples
     );
-    out += "| task | method | seeds | phase 1 | phase 2 | phase 3 | last 100 | paper (I / II / III / last 100) |
-|---|---|---|---|---|---|---|---|
+    out += "| task | method | seeds | phase 1 | phase 2 | phase 3 | last 100 | paper (I / II / III / last 100) | physics |
+|---|---|---|---|---|---|---|---|---|
 ";
     let mut keys: Vec<(String, String)> = tasks.iter().cloned().zip(methods.iter().cloned()).collect();
     keys.sort();
@@ -628,7 +712,13 @@ Share of successful episodes in each phase and over the last 100 episodes: mean 
             (Ok(Task::Microwave), m) => PAPER_BASELINES.iter().find(|(pm, _)| pm.name() == m).map(|(_, s)| s.to_string()),
             _ => None,
         };
-        out += &format!("| {task} | {method} | {} | {} | {} | {} | {} | {} |
+        let row_backends = backends(runs.iter().filter(|r| Ok(r.spec.task) == task.parse::<Task>() && r.spec.method.name() == method));
+        let physics = match row_backends.len() {
+            0 => "–".to_string(),
+            1 => row_backends.keys().next().unwrap().clone(),
+            _ => format!("**MIXED**: {}", backend_counts(&row_backends)),
+        };
+        out += &format!("| {task} | {method} | {} | {} | {} | {} | {} | {} | {physics} |
 ", rows.len(), cells[0], cells[1], cells[2], cells[3], paper.unwrap_or_else(|| "–".into()));
     }
     out += "

@@ -5,7 +5,7 @@
 //! (the same control targets, recorded from the environment once, fed to `mj_step` directly). The physics ceiling is
 //! `mj_step/s ÷ 40` env steps per second; the wrapper's cost is how far below it the environment
 //! runs. Both run on one thread, then on every core with one environment per thread sharing one
-//! model.
+//! model. The report names the physics backend (`crate::sim::backend`), whose speeds differ ~5x.
 
 use std::sync::{Arc, Barrier};
 use std::time::Instant;
@@ -145,9 +145,11 @@ pub fn run(kitchen: Arc<KitchenModel>, episodes: usize, all_threads: usize) -> a
     thread_counts.into_iter().map(|threads| measure(&kitchen, &controls, episodes, threads)).collect()
 }
 
-/// The table `bench env` prints; `control` is the arithmetic loop's scaling, if measured.
+/// The table `bench env` prints, headed by the physics backend it ran on (numbers from two
+/// backends are never to be mixed); `control` is the arithmetic loop's scaling, if measured.
 pub fn format_report(rows: &[EnvBenchRow], control: Option<f64>) -> String {
-    let mut out = String::from("threads  mj_step/s  ceiling (env steps/s)  env steps/s  wrapper cost\n");
+    let mut out = format!("physics backend: {}\n", crate::sim::backend());
+    out += "threads  mj_step/s  ceiling (env steps/s)  env steps/s  wrapper cost\n";
     for row in rows {
         out += &format!(
             "{:>7}  {:>9.0}  {:>21.1}  {:>11.1}  {:>11.2} %\n",
