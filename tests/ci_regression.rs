@@ -7,6 +7,11 @@
 //! units picks other matrix-multiply kernels, whose rounding differs. A change that alters
 //! learning moves these numbers far more than that. After an intended change, regenerate the
 //! reference with `KITCHEN_SAC_UPDATE_CI_REFERENCE=1 cargo test --release --test ci_regression`.
+//!
+//! The reference belongs to the default backend (Debian's MuJoCo 2.2.2): physics, and so
+//! learning, differ between MuJoCo releases. On another backend the sweep and `figures` still
+//! run and are checked, the comparison with the reference is skipped (and says so), and the
+//! reference cannot be rewritten.
 
 use std::path::Path;
 use std::process::Command;
@@ -14,6 +19,8 @@ use std::process::Command;
 const BIN: &str = env!("CARGO_BIN_EXE_kitchen-sac");
 const FLOAT_COLUMNS: [&str; 3] = ["mean_return", "final_critic_1_loss", "final_actor_loss"];
 const RELATIVE_TOLERANCE: f64 = 1e-6;
+/// The backend `experiments/ci-reference.csv` was made on (`kitchen_sac::sim::backend()`).
+const REFERENCE_BACKEND: &str = "MuJoCo 2.2.2 (Debian libmujoco-dev)";
 
 fn table(text: &str) -> (Vec<String>, Vec<Vec<String>>) {
     let mut lines = text.lines();
@@ -36,13 +43,26 @@ fn ci_sweep_reproduces_the_reference_summary() {
     assert!(status.success(), "the CI sweep failed");
     let produced = std::fs::read_to_string(out.join("ci/summary.csv")).unwrap();
     let reference_path = root.join("experiments/ci-reference.csv");
-    if std::env::var_os("KITCHEN_SAC_UPDATE_CI_REFERENCE").is_some() {
+    let backend = kitchen_sac::sim::backend();
+    if backend != REFERENCE_BACKEND {
+        assert!(
+            std::env::var_os("KITCHEN_SAC_UPDATE_CI_REFERENCE").is_none(),
+            "the CI reference belongs to {REFERENCE_BACKEND}; this build runs on {backend}: rewrite it from a default build"
+        );
+        eprintln!("SKIPPED the comparison with {}: it belongs to {REFERENCE_BACKEND}, this build runs on {backend}", reference_path.display());
+    } else if std::env::var_os("KITCHEN_SAC_UPDATE_CI_REFERENCE").is_some() {
         std::fs::write(&reference_path, &produced).unwrap();
         eprintln!("rewrote {}", reference_path.display());
         return;
+    } else {
+        compare_with_reference(&produced, &reference_path);
     }
-    let reference = std::fs::read_to_string(&reference_path).expect("experiments/ci-reference.csv (see this file's docs)");
-    let (header, rows) = table(&produced);
+    check_figures(&out);
+}
+
+fn compare_with_reference(produced: &str, reference_path: &Path) {
+    let reference = std::fs::read_to_string(reference_path).expect("experiments/ci-reference.csv (see this file's docs)");
+    let (header, rows) = table(produced);
     let (reference_header, reference_rows) = table(&reference);
     assert_eq!(header, reference_header, "summary columns changed");
     assert_eq!(rows.len(), reference_rows.len(), "number of runs changed");
@@ -62,7 +82,9 @@ fn ci_sweep_reproduces_the_reference_summary() {
         }
     }
     assert!(differences.is_empty(), "the CI sweep's summary differs from experiments/ci-reference.csv:\n{}", differences.join("\n"));
+}
 
+fn check_figures(out: &Path) {
     // `figures` on the CI sweep: every expected file, each PNG decodable, the report complete.
     let status = Command::new(BIN).arg("figures").arg(out.join("ci")).status().unwrap();
     assert!(status.success(), "figures on the CI sweep failed");
@@ -90,4 +112,6 @@ fn ci_sweep_reproduces_the_reference_summary() {
     }
     let report = std::fs::read_to_string(out.join("ci/REPORT.md")).unwrap();
     assert_eq!(report.lines().filter(|l| l.starts_with("| ") && !l.starts_with("| task")).count(), 12, "a row per (task, method)");
+    let backend = format!("All 24 runs were simulated on MuJoCo {} (", kitchen_sac::sim::library_version_string());
+    assert!(report.contains(&backend), "the report names the backend: {report}");
 }

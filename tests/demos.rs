@@ -1,6 +1,11 @@
 //! Demonstration readers against files in the exact Minari, D4RL, `.npz` and `.mjl` layouts
 //! (written with h5py / numpy by `scripts/make-demo-fixtures.sh` from one scripted microwave
 //! episode), the scripted-set cache, and the `demos` commands.
+//!
+//! The fixtures were recorded on the default backend (Debian's MuJoCo 2.2.2). The D4RL and
+//! `.mjl` replays are checked on every backend against the same actions stepped directly on
+//! this backend, and against the recorded episode only on the backend it was recorded on: after
+//! contact, physics differ between MuJoCo releases.
 
 mod common;
 
@@ -10,8 +15,9 @@ use std::sync::Arc;
 
 use kitchen_sac::demos::minari::{self, Selection};
 use kitchen_sac::demos::source::{Cache, CacheOutcome, DemoSource};
-use kitchen_sac::demos::{d4rl, generate, mjl, npz, DemonstrationSet};
-use kitchen_sac::env::kitchen::{KitchenConfig, KitchenModel, ObservationLayout, Preset, Task};
+use kitchen_sac::demos::{d4rl, generate, mjl, npz, DemonstrationSet, Episode};
+use kitchen_sac::env::kitchen::{KitchenConfig, KitchenEnv, KitchenModel, ObservationLayout, Preset, Task};
+use kitchen_sac::env::Environment;
 
 const BIN: &str = env!("CARGO_BIN_EXE_kitchen-sac");
 
@@ -26,6 +32,38 @@ fn expert_actions() -> Vec<f64> {
         .lines()
         .flat_map(|line| line.split(',').map(|v| v.parse::<f64>().unwrap()).collect::<Vec<_>>())
         .collect()
+}
+
+/// The backend the fixtures were recorded on (`kitchen_sac::sim::backend()`).
+const FIXTURE_BACKEND: &str = "MuJoCo 2.2.2 (Debian libmujoco-dev)";
+
+/// Whether this build runs on the fixtures' backend; says so when it does not.
+fn on_fixture_backend(test: &str) -> bool {
+    let backend = kitchen_sac::sim::backend();
+    let same = backend == FIXTURE_BACKEND;
+    if !same {
+        eprintln!("{test}: SKIPPED the comparison with the recorded episode: recorded on {FIXTURE_BACKEND}, this build runs on {backend}");
+    }
+    same
+}
+
+/// Steps `episode`'s actions through a fresh environment from reset (or from `start`) with the
+/// episode's seed, on this build's backend; asserts that every observation is the episode's.
+fn assert_replays_exactly(kitchen: &Arc<KitchenModel>, episode: &Episode, start: Option<(&[f64], &[f64])>) -> KitchenEnv {
+    let config = generate::demo_config(&KitchenConfig::preset(Preset::Gymnasium, vec![Task::Microwave]), Task::Microwave);
+    let mut env = KitchenEnv::with_model(kitchen.clone(), config).unwrap();
+    let seed = episode.seed;
+    let (first, _) = match start {
+        Some((qpos, qvel)) => env.reset_to_state(seed, qpos, qvel).unwrap(),
+        None => env.reset(seed),
+    };
+    let width = first.len();
+    assert_eq!(&episode.observations[..width], first.as_slice(), "reset observation");
+    for (t, action) in episode.actions.chunks(9).enumerate() {
+        let step = env.step(action).unwrap();
+        assert_eq!(&episode.observations[(t + 1) * width..(t + 2) * width], step.observation.as_slice(), "step {}", t + 1);
+    }
+    env
 }
 
 fn gymnasium_kitchen() -> (Arc<KitchenModel>, KitchenConfig) {
@@ -80,15 +118,20 @@ fn d4rl_file_is_replayed_into_our_layout() {
     for (replayed, original) in episode.actions.iter().zip(&expert) {
         assert!((replayed - original).abs() < 1e-6, "{replayed} vs {original}");
     }
+    // The reader's episode is its actions stepped from reset with its seed, on this backend.
+    assert_eq!(episode.seed, Some(generate::episode_seed(0, 0)));
+    assert_replays_exactly(&kitchen, episode, None);
     // Replaying the expert's actions with its seed retraces its episode (to float32 precision).
-    let original = minari::read(&fixture("minari"), Task::Microwave, Selection::UntilTaskCompleted).unwrap();
-    let diff = episode
-        .observations
-        .iter()
-        .zip(&original.episodes()[0].observations)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max);
-    assert!(diff < 1e-3, "largest observation difference {diff}");
+    if on_fixture_backend("d4rl") {
+        let original = minari::read(&fixture("minari"), Task::Microwave, Selection::UntilTaskCompleted).unwrap();
+        let diff = episode
+            .observations
+            .iter()
+            .zip(&original.episodes()[0].observations)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(diff < 1e-3, "largest observation difference {diff}");
+    }
     assert!(set.provenance().notes[0].starts_with("1 of 2 episodes"));
 
     let err = d4rl::read(&fixture("d4rl_wrong_width.hdf5"), &kitchen, &config, Task::Microwave, 0).unwrap_err().to_string();
@@ -101,10 +144,28 @@ fn relay_log_controls_are_replayed() {
     let set = mjl::read(&fixture("microwave.mjl"), &kitchen, &config, Task::Microwave, 0).unwrap();
     let episode = &set.episodes()[0];
     assert!(episode.is_success(), "the logged controls open the microwave");
-    let expert = expert_actions();
-    for (replayed, original) in episode.actions.iter().zip(&expert) {
-        // The converter clips to ±0.999; the log stores float32 controls.
-        assert!((replayed - original.clamp(-0.999, 0.999)).abs() < 1e-4, "{replayed} vs {original}");
+    // On this backend: the converted actions, stepped from the log's first state, send the
+    // logged controls (float32 as logged, within the position bounds of franka_config.xml the
+    // environment clips its targets to), wherever the action is not clipped to ±0.999.
+    const POSITION_BOUNDS: [(f64, f64); 9] =
+        [(-2.9, 2.9), (-1.8, 1.8), (-2.9, 2.9), (-3.1, 0.0), (-2.9, 2.9), (0.0, 3.8), (-2.9, 2.9), (0.0, 0.04), (0.0, 0.04)];
+    let log = mjl::parse(&fixture("microwave.mjl"), &std::fs::read(fixture("microwave.mjl")).unwrap()).unwrap();
+    let (qpos, qvel) = (log.qpos(0), log.qvel(0));
+    let mut env = assert_replays_exactly(&kitchen, episode, Some((&qpos, &qvel)));
+    env.reset_to_state(episode.seed, &qpos, &qvel).unwrap();
+    for (t, action) in episode.actions.chunks(9).enumerate() {
+        env.step(action).unwrap();
+        for j in (0..9).filter(|&j| action[j].abs() < 0.999) {
+            let (sent, logged) = (env.data().ctrl()[j], (log.ctrl(40 * t)[j] as f64).clamp(POSITION_BOUNDS[j].0, POSITION_BOUNDS[j].1));
+            assert!((sent - logged).abs() < 1e-6, "step {t}, control {j}: sent {sent}, logged {logged}");
+        }
+    }
+    if on_fixture_backend("mjl") {
+        let expert = expert_actions();
+        for (replayed, original) in episode.actions.iter().zip(&expert) {
+            // The converter clips to ±0.999; the log stores float32 controls.
+            assert!((replayed - original.clamp(-0.999, 0.999)).abs() < 1e-4, "{replayed} vs {original}");
+        }
     }
     let err = mjl::read(&fixture("truncated.mjl"), &kitchen, &config, Task::Microwave, 0).unwrap_err().to_string();
     assert!(err.contains("truncated.mjl: `records`: truncated") && err.contains("100 complete"), "{err}");

@@ -1,11 +1,39 @@
 //! Parity with the reference: Gymnasium-Robotics 1.4.2 (on mujoco 3.3.7), through the
 //! committed fixture `tests/fixtures/reference.json`.
+//!
+//! Each test says which backend it ran on and holds it to its own tolerance: a build on the
+//! reference's own MuJoCo release (the `mujoco-3` feature) must agree exactly, 0.0 at every
+//! step, contact included; Debian's 2.2.2 to 1e-12 at reset and 1e-6 until the robot first
+//! touches something (after contact the two releases' collision code parts the trajectories).
 
 mod common;
 
 use common::*;
 use kitchen_sac::env::kitchen::{KitchenEnv, Task};
 use kitchen_sac::env::{Environment, NumpyRng};
+
+/// How closely this build's physics must follow the reference.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Tolerance {
+    /// The reference's MuJoCo release: every value equal, at every step.
+    Exact,
+    /// Another release: reset within 1e-12, steps within 1e-6 before the first robot contact.
+    OtherRelease { reset: f64, before_contact: f64 },
+}
+
+/// Prints the backend and returns its tolerance: exact when the library loaded is the release
+/// the fixture was written on (its `generator.mujoco`).
+fn tolerance(test: &str) -> Tolerance {
+    let reference_release = reference()["generator"]["mujoco"].as_str().unwrap().to_string();
+    let library = kitchen_sac::sim::library_version_string();
+    let tolerance = if library == reference_release {
+        Tolerance::Exact
+    } else {
+        Tolerance::OtherRelease { reset: 1e-12, before_contact: 1e-6 }
+    };
+    eprintln!("{test}: backend {}, reference on MuJoCo {reference_release}: {tolerance:?}", kitchen_sac::sim::backend());
+    tolerance
+}
 
 #[test]
 fn numpy_pcg64_stream_is_bit_identical() {
@@ -34,6 +62,10 @@ fn task_indices_are_the_reference_ones() {
 
 #[test]
 fn reset_observation_matches_for_seeds_0_1_42() {
+    let limit = match tolerance("reset") {
+        Tolerance::Exact => 0.0,
+        Tolerance::OtherRelease { reset, .. } => reset,
+    };
     for case in reference()["resets"].as_array().unwrap() {
         let seed = case["seed"].as_u64().unwrap();
         let mut env = kitchen(gymnasium(tasks(&case["tasks"])));
@@ -41,7 +73,7 @@ fn reset_observation_matches_for_seeds_0_1_42() {
         let expected = floats(&case["obs"]);
         assert_eq!(obs.len(), 61);
         let diff = max_abs_diff(&obs, &expected);
-        assert!(diff <= 1e-12, "seed {seed}: reset observation differs by {diff:e}");
+        assert!(diff <= limit, "seed {seed}: reset observation differs by {diff:e} (limit {limit:e})");
         assert_eq!(info.tasks_to_complete, vec![Task::Microwave]);
     }
 }
@@ -56,9 +88,20 @@ fn reset_reseeds_and_none_continues_the_stream() {
     assert_ne!(first, continued, "reset(None) continues the random stream");
 }
 
-/// Replays a reference rollout; returns (first step with robot contact, first step where qpos
-/// parts by more than 1e-6, largest difference before contact).
-fn replay(case: &serde_json::Value) -> (Option<usize>, Option<usize>, f64) {
+/// What replaying a reference rollout found.
+struct Replay {
+    /// First step with robot contact, in the reference.
+    first_contact: Option<usize>,
+    /// First step where qpos or the observation parts by more than 1e-6.
+    parted: Option<usize>,
+    /// Largest difference before the first contact.
+    worst_before_contact: f64,
+    /// Largest difference over every step, and the first step where it occurs.
+    worst: (f64, usize),
+}
+
+/// Replays a reference rollout, comparing qpos and the observation at reset and every step.
+fn replay(case: &serde_json::Value) -> Replay {
     let mut config = gymnasium(tasks(&case["tasks"]));
     config.gravity = floats(&case["gravity"]).try_into().unwrap();
     if !case["noise"].as_bool().unwrap() {
@@ -72,6 +115,7 @@ fn replay(case: &serde_json::Value) -> (Option<usize>, Option<usize>, f64) {
     let first_contact = contact.iter().position(|&c| c);
     let mut parted = None;
     let mut worst_before_contact = max_abs_diff(&obs, &expected_obs[0]);
+    let mut worst = (worst_before_contact, 0);
     for (t, action) in case["actions"].as_array().unwrap().iter().enumerate() {
         let step = env.step(&floats(action)).expect("a valid action");
         let step_index = t + 1;
@@ -84,24 +128,40 @@ fn replay(case: &serde_json::Value) -> (Option<usize>, Option<usize>, f64) {
         if first_contact.is_none_or(|c| step_index < c) {
             worst_before_contact = worst_before_contact.max(diff);
         }
+        if diff > worst.0 {
+            worst = (diff, step_index);
+        }
     }
-    (first_contact, parted, worst_before_contact)
+    Replay { first_contact, parted, worst_before_contact, worst }
 }
 
+/// Every rollout, contact included, under the reference's release; until the robot first
+/// touches something under another.
 #[test]
-fn physics_matches_until_the_robot_touches_something() {
+fn physics_matches_the_reference() {
+    let tolerance = tolerance("physics");
+    let mut contact_replayed = false;
     for case in reference()["rollouts"].as_array().unwrap() {
         let name = case["name"].as_str().unwrap();
-        let (contact, parted, worst) = replay(case);
+        let replay = replay(case);
+        contact_replayed |= replay.first_contact.is_some();
         let report = format!(
             "rollout {name}: first robot contact at step {}, qpos/observation part by > 1e-6 at step {}, \
-             largest difference before contact {worst:.3e}",
-            contact.map_or("never".to_string(), |s| s.to_string()),
-            parted.map_or("never".to_string(), |s| s.to_string()),
+             largest difference before contact {:.3e}, over all {} steps {:.3e} (first at step {})",
+            replay.first_contact.map_or("never".to_string(), |s| s.to_string()),
+            replay.parted.map_or("never".to_string(), |s| s.to_string()),
+            replay.worst_before_contact,
+            case["actions"].as_array().unwrap().len(),
+            replay.worst.0,
+            replay.worst.1,
         );
         eprintln!("{report}");
-        assert!(worst <= 1e-6, "{report}");
+        match tolerance {
+            Tolerance::Exact => assert_eq!(replay.worst.0, 0.0, "{report}"),
+            Tolerance::OtherRelease { before_contact, .. } => assert!(replay.worst_before_contact <= before_contact, "{report}"),
+        }
     }
+    assert!(contact_replayed, "the fixture has a rollout in which the robot touches something");
 }
 
 #[test]

@@ -50,3 +50,27 @@ fn named_lookups_and_site_jacobian_agree_with_finite_differences() {
     let copy = data.clone();
     assert_eq!(copy.qpos(), data.qpos());
 }
+
+/// The backend is the one this build was made for, says so, and is found without
+/// `LD_LIBRARY_PATH` (the binary's run path or the system's library folder).
+#[test]
+fn the_backend_is_the_one_built_for_and_found_without_ld_library_path() {
+    let backend = kitchen_sac::sim::backend();
+    eprintln!("backend: {backend}");
+    kitchen_sac::sim::check_version().unwrap();
+    if !cfg!(feature = "regenerate-bindings") {
+        let expected = if cfg!(feature = "mujoco-3") { "MuJoCo 3.3.7 (PyPI wheel)" } else { "MuJoCo 2.2.2 (Debian libmujoco-dev)" };
+        assert_eq!(backend, expected);
+    }
+    // The library this process mapped: the wheel's under third_party/ for the 3.x backend.
+    let maps = std::fs::read_to_string("/proc/self/maps").unwrap();
+    let mapped: Vec<&str> = maps.lines().filter_map(|l| l.split_whitespace().nth(5)).filter(|p| p.contains("libmujoco.so")).collect();
+    eprintln!("mapped: {:?}", mapped.first());
+    assert!(!mapped.is_empty(), "a libmujoco is mapped");
+    if cfg!(feature = "mujoco-3") && std::env::var_os("MUJOCO_LIB_DIR").is_none() {
+        assert!(mapped.iter().all(|p| p.ends_with("third_party/mujoco-3.3.7/lib/libmujoco.so.3.3.7")), "{mapped:?}");
+    }
+    // The binary starts (its libmujoco is found) with no LD_LIBRARY_PATH at all.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_kitchen-sac")).arg("--help").env_remove("LD_LIBRARY_PATH").output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
