@@ -115,11 +115,19 @@ pub struct FiguresReport {
     pub warnings: Vec<String>,
 }
 
-/// The physics backends of some runs, "MuJoCo <version>" from each manifest, with run counts.
+/// What a run was computed with: "MuJoCo <version>, <precision>" (the physics release from
+/// the manifest, and the precision of the networks' products, from the manifest or, in older
+/// folders, the configuration).
+fn setting(run: &Run) -> String {
+    let precision = if run.manifest.precision.is_empty() { run.spec.run.sac.precision.name() } else { run.manifest.precision.as_str() };
+    format!("MuJoCo {}, {precision}", run.manifest.mujoco_version)
+}
+
+/// The settings (physics backend and precision) of some runs, with run counts.
 fn backends<'a>(runs: impl IntoIterator<Item = &'a Run>) -> BTreeMap<String, usize> {
     let mut counts = BTreeMap::new();
     for run in runs {
-        *counts.entry(format!("MuJoCo {}", run.manifest.mujoco_version)).or_insert(0) += 1;
+        *counts.entry(setting(run)).or_insert(0) += 1;
     }
     counts
 }
@@ -559,7 +567,7 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
     let mut warnings = Vec::new();
     if all_backends.len() > 1 {
         warnings.push(format!(
-            "{}: MIXED BACKENDS: these runs were simulated on different MuJoCo releases ({}); their physics differ after \
+            "{}: MIXED BACKENDS: these runs were computed with different MuJoCo releases or precisions ({}); their physics differ after \
              contact, so the figures and REPORT.md pool results that are not comparable (both say so)",
             folder.display(),
             backend_counts(&all_backends)
@@ -610,28 +618,29 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
 /// which release when they differ.
 fn backend_section(runs: &[Run]) -> String {
     let all = backends(runs);
-    let mut out = String::from("## Physics backend
+    let mut out = String::from("## Physics backend and precision
 
 ");
     if all.len() <= 1 {
         let backend = all.keys().next().cloned().unwrap_or_else(|| "unknown".into());
         let which = if runs.len() == 1 { "The one run was".to_string() } else { format!("All {} runs were", runs.len()) };
-        out += &format!("{which} simulated on {backend} (from each run's `manifest.json`).
+        out += &format!("{which} simulated on {backend} (the MuJoCo release, then the precision of the networks' matrix products; from each run's `manifest.json`).
 
 ");
         return out;
     }
     out += &format!(
-        "**WARNING: MIXED BACKENDS.** These runs were simulated on different MuJoCo releases ({}). Their physics \
-         differ after contact, so the tables and figures below pool results that are not comparable; compare \
-         results only within one backend (the table's last column says which rows mix them).
+        "**WARNING: MIXED BACKENDS.** These runs were computed with different MuJoCo releases or precisions ({}). \
+         Physics differ after contact between releases, and bf16 products round differently from f32, so the tables \
+         and figures below pool results that are not comparable; compare results only within one setting (the \
+         table's last column says which rows mix them).
 
 ",
         backend_counts(&all)
     );
     for backend in all.keys() {
         let mut seeds: BTreeMap<(Task, Method), Vec<u64>> = BTreeMap::new();
-        for run in runs.iter().filter(|r| format!("MuJoCo {}", r.manifest.mujoco_version) == *backend) {
+        for run in runs.iter().filter(|r| setting(r) == *backend) {
             seeds.entry((run.spec.task, run.spec.method)).or_default().push(run.spec.seed);
         }
         let groups: Vec<String> = seeds

@@ -66,6 +66,12 @@ pub struct Manifest {
     pub crate_version: String,
     pub git_commit: String,
     pub mujoco_version: String,
+    /// The physics backend, e.g. "MuJoCo 3.3.7 (PyPI wheel)" (empty in older manifests).
+    #[serde(default)]
+    pub backend: String,
+    /// The precision the networks' products ran in ("f32" or "bf16"; empty in older manifests).
+    #[serde(default)]
+    pub precision: String,
     pub model_hash: String,
     pub demonstrations: Option<DemoProvenance>,
     pub started: String,
@@ -499,6 +505,8 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         crate_version: env!("CARGO_PKG_VERSION").to_string(),
         git_commit: git_commit(),
         mujoco_version: crate::sim::library_version_string(),
+        backend: crate::sim::backend(),
+        precision: spec.run.sac.precision.effective().name().to_string(),
         model_hash: context.model_hash.to_string(),
         demonstrations: demos.map(|set| DemoProvenance {
             source: set.provenance().source.clone(),

@@ -122,8 +122,8 @@ fn figures_of_a_sweep() {
     assert!(svg.contains("missing: seed 2"), "the figure names the missing seed");
 
     // The physics backend is on every title and in the report.
-    let backend = format!("MuJoCo {}", kitchen_sac::sim::library_version_string());
-    assert!(report.contains(&format!("All 18 runs were simulated on {backend} (from each run's `manifest.json`).")), "{report}");
+    let backend = format!("MuJoCo {}, f32", kitchen_sac::sim::library_version_string());
+    assert!(report.contains(&format!("All 18 runs were simulated on {backend} (the MuJoCo release, then the precision")), "{report}");
     for stem in &expected {
         let svg = std::fs::read_to_string(folder.join(format!("figures/{stem}.svg"))).unwrap();
         assert!(svg.contains(&backend) && !svg.contains("MIXED"), "{stem} names {backend}");
@@ -133,15 +133,16 @@ fn figures_of_a_sweep() {
     let manifest_path = folder.join("microwave/sac/seed-0/manifest.json");
     let mut manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&manifest_path).unwrap()).unwrap();
     manifest["mujoco_version"] = "0.0.1".into();
+    manifest["precision"] = "bf16".into();
     std::fs::write(&manifest_path, serde_json::to_string(&manifest).unwrap()).unwrap();
     let out = figures(&folder);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("WARNING:") && stderr.contains(&format!("MIXED BACKENDS: these runs were simulated on different MuJoCo releases (MuJoCo 0.0.1: 1 run, {backend}: 17 runs)")), "{stderr}");
+    assert!(stderr.contains("WARNING:") && stderr.contains(&format!("MIXED BACKENDS: these runs were computed with different MuJoCo releases or precisions (MuJoCo 0.0.1, bf16: 1 run, {backend}: 17 runs)")), "{stderr}");
     let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
-    assert!(report.contains("**WARNING: MIXED BACKENDS.**") && report.contains("- MuJoCo 0.0.1: microwave / sac (seed 0)\n"), "{report}");
+    assert!(report.contains("**WARNING: MIXED BACKENDS.**") && report.contains("- MuJoCo 0.0.1, bf16: microwave / sac (seed 0)\n"), "{report}");
     assert!(report.contains("microwave / sac (seeds 1, 2); microwave / sac-demos (seeds 0, 1, 2);"), "{report}");
-    assert!(report.contains(&format!("| **MIXED**: MuJoCo 0.0.1: 1 run, {backend}: 2 runs |")), "{report}");
+    assert!(report.contains(&format!("| **MIXED**: MuJoCo 0.0.1, bf16: 1 run, {backend}: 2 runs |")), "{report}");
     for (stem, mixed) in [("final-success", true), ("success-microwave", true), ("figure-3-microwave-sac", true), ("figure-4-microwave-sac-demos", false)] {
         let svg = std::fs::read_to_string(folder.join(format!("figures/{stem}.svg"))).unwrap();
         assert_eq!(svg.contains("MIXED BACKENDS"), mixed, "{stem}");

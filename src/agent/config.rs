@@ -32,6 +32,15 @@ impl Precision {
             Precision::Bf16 => "bf16",
         }
     }
+
+    /// The precision the products run in when this one is asked: bf16 needs AMX (see
+    /// `crate::onednn::amx_unavailable`), else f32.
+    pub fn effective(self) -> Precision {
+        match self {
+            Precision::Bf16 if crate::onednn::amx_unavailable().is_some() => Precision::F32,
+            asked => asked,
+        }
+    }
 }
 
 /// Every value of the method. Field docs are the meaning; [`SacConfig::paper`] the paper's code.
