@@ -34,7 +34,7 @@ use sha2::{Digest, Sha256};
 use crate::atomic_file::write_atomically;
 use crate::demos::source::{Cache, DemoSource};
 use crate::demos::DemonstrationSet;
-use crate::env::kitchen::{KitchenEnv, KitchenModel, Task};
+use crate::env::kitchen::{KitchenEnv, KitchenModel, ObservationLayout, Task};
 use crate::experiment::{Experiment, RunSpec};
 use crate::metrics::{self, records_frame, summarise_episodes, write_table};
 use crate::agent::UpdateInfo;
@@ -176,7 +176,7 @@ pub fn dry_run(experiment: &Experiment, options: &SweepOptions) -> String {
     let workers = options.jobs.clamp(1, runs.len().max(1));
     let threads = threads_per_run(available_cores(), workers, runs.len());
     out += &format!("{} runs, {workers} at a time, {threads} thread(s) each:\n", runs.len());
-    let (mut episodes, mut steps, mut updates) = (0usize, 0usize, 0usize);
+    let (mut episodes, mut steps, mut updates, mut update_flops) = (0usize, 0usize, 0usize, 0.0f64);
     for spec in &runs {
         let e = spec.run.schedule.total_episodes();
         let s = e * spec.env.max_episode_steps;
@@ -184,6 +184,19 @@ pub fn dry_run(experiment: &Experiment, options: &SweepOptions) -> String {
         episodes += e;
         steps += s;
         updates += u;
+        let sac = &spec.run.sac;
+        // FrankaKitchen-v1 observes 59 robot and object values, then the task's achieved and
+        // desired goal when goal-conditioned; its arm takes 9 actions.
+        let obs = match spec.env.observation {
+            ObservationLayout::Plain => 59,
+            ObservationLayout::GoalConditioned => 59 + 2 * spec.task.goal().len(),
+        };
+        let per_update = crate::bench::update::flops_per_update(obs, 9, &sac.hidden, sac.batch_size);
+        // Measured on the 2-core development machine (bench update): the products make about
+        // 100 GFLOP/s in f32 and 190 in bf16 for the whole machine (its two vCPUs share one
+        // core's vector units, so runs side by side do not add to it).
+        let rate = if sac.precision.effective() == crate::agent::Precision::Bf16 { 190e9 } else { 100e9 };
+        update_flops += u as f64 * per_update / rate;
         let state = match read_manifest(&folder.join(spec.relative_dir())) {
             Some(m) if m.status != RunStatus::Running && !options.fresh => format!(" [{:?}: skipped]", m.status).to_lowercase(),
             _ => String::new(),
@@ -212,11 +225,15 @@ pub fn dry_run(experiment: &Experiment, options: &SweepOptions) -> String {
         };
         out += &format!("  {task}: {description}{state}\n");
     }
-    // ~80 env steps/s per core with MuJoCo 2.2.2 here; paper-size updates ~80/s per core.
-    let hours = (steps as f64 / 80.0 + updates as f64 / 80.0) / 3600.0 / options.jobs.max(1) as f64;
+    // Physics per core, measured with bench env: ~100 env steps/s on MuJoCo 2.2.2, ~500 on 3.3.7.
+    let physics_rate = if crate::sim::library_version() >= 300 { 500.0 } else { 100.0 };
+    let cores = available_cores().min(workers) as f64;
+    let hours = (steps as f64 / physics_rate / cores + update_flops) / 3600.0;
     out += &format!(
         "work (upper bound, every episode at its time limit): {episodes} episodes, {steps} env steps, {updates} updates; \
-         about {hours:.1} h at 80 env steps/s and 80 updates/s per core\n"
+         about {hours:.1} h on a machine like the 2-core one this was measured on ({} physics at {physics_rate:.0} env steps/s \
+         per core, the update's products at 100 GFLOP/s in f32 or 190 in bf16 per machine)\n",
+        crate::sim::backend()
     );
     out
 }
