@@ -80,6 +80,10 @@ fn bf16_runs_are_deterministic_too() {
 /// while the two agents drift apart only slowly.
 #[test]
 fn bf16_losses_follow_the_f32_losses_on_fixed_batches() {
+    if let Some(reason) = kitchen_sac::onednn::amx_unavailable() {
+        eprintln!("skipped: {reason}");
+        return;
+    }
     let (obs, act) = (63, 9);
     let mut buffer = ReplayBuffer::new(obs, act, 4096, Mixing::Split);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);

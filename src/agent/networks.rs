@@ -698,6 +698,10 @@ mod tests {
 
     #[test]
     fn bf16_mirrors_follow_the_values_and_products_stay_close() {
+        if let Some(reason) = crate::onednn::amx_unavailable() {
+            eprintln!("skipped: {reason}");
+            return;
+        }
         let device = Device::Cpu;
         let exact = Mlp::new(&[16, 32, 4], false, Precision::F32, &mut ChaCha8Rng::seed_from_u64(9), &device).unwrap();
         let reduced = Mlp::new(&[16, 32, 4], false, Precision::Bf16, &mut ChaCha8Rng::seed_from_u64(9), &device).unwrap();

@@ -323,6 +323,10 @@ mod tests {
 
     #[test]
     fn bf16_products_agree_with_f32_to_bf16_rounding() {
+        if let Some(reason) = amx_unavailable() {
+            eprintln!("skipped: {reason}");
+            return;
+        }
         let (m, k, n) = (16, 64, 32);
         let a: Vec<f32> = (0..m * k).map(|i| ((i * 7 % 23) as f32 - 11.0) * 0.05).collect();
         let b: Vec<f32> = (0..k * n).map(|i| ((i * 5 % 19) as f32 - 9.0) * 0.05).collect();
