@@ -269,7 +269,30 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// How a panel's y axis maps values.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum YAxis {
+    Linear,
+    /// Logarithmic (positive values: critic losses span ~300 at the start, ~1 later, ~1e22 when
+    /// a critic diverges, and a linear axis draws all but the first updates as a flat line).
+    Log,
+    /// Linear, clipped to the 1st–99th percentile of the values (padded), for a series that can
+    /// be negative and spike (the actor loss); the panel's title says so.
+    Robust,
+}
+
+/// The `q`-quantile of finite values (nearest rank).
+fn quantile(values: &[f64], q: f64) -> Option<f64> {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[((v.len() - 1) as f64 * q).round() as usize])
+}
+
 /// One panel: mean line, shaded range, vertical boundaries.
+#[allow(clippy::too_many_arguments)]
 fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     title: &str,
@@ -278,26 +301,78 @@ fn panel<DB: DrawingBackend>(
     curve: &[(usize, (f64, f64, f64))],
     boundaries: &[usize],
     seeds: usize,
+    axis: YAxis,
 ) -> PlotResult
 where
     DB::ErrorType: 'static,
 {
     let x_max = curve.last().map_or(1, |p| p.0.max(1)) as f64;
-    let (y_lo, y_hi) = bounds(curve.iter().flat_map(|(_, (m, lo, hi))| [*m, *lo, *hi]));
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, ("sans-serif", 18))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..x_max, y_lo..y_hi)?;
-    chart
-        .configure_mesh()
-        .x_desc(x_label)
-        .y_desc(y_label)
-        .x_label_formatter(&|x| format!("{x:.0}"))
-        .label_style(("sans-serif", 13))
-        .axis_desc_style(("sans-serif", 14))
-        .draw()?;
+    let values: Vec<f64> = curve.iter().flat_map(|(_, (m, lo, hi))| [*m, *lo, *hi]).collect();
+    let mut builder = ChartBuilder::on(area);
+    builder.margin(12).x_label_area_size(40).y_label_area_size(70);
+    match axis {
+        YAxis::Log => {
+            let positive: Vec<f64> = values.iter().copied().filter(|v| *v > 0.0 && v.is_finite()).collect();
+            let lo = positive.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = positive.iter().copied().fold(0.0, f64::max);
+            let (lo, hi) = if lo.is_finite() && hi > lo { (lo / 1.5, hi * 1.5) } else { (1e-3, 1.0) };
+            let floor = lo;
+            let clamp = move |v: f64| v.max(floor);
+            let curve: Vec<(usize, (f64, f64, f64))> = curve.iter().map(|(x, (m, l, h))| (*x, (clamp(*m), clamp(*l), clamp(*h)))).collect();
+            builder.caption(format!("{title} (log scale)"), ("sans-serif", 18));
+            let mut chart = builder.build_cartesian_2d(0.0..x_max, (lo..hi).log_scale())?;
+            chart
+                .configure_mesh()
+                .x_desc(x_label)
+                .y_desc(y_label)
+                .x_label_formatter(&|x| format!("{x:.0}"))
+                .y_label_formatter(&|y| format!("{y:.0e}"))
+                .label_style(("sans-serif", 13))
+                .axis_desc_style(("sans-serif", 14))
+                .draw()?;
+            panel_series(&mut chart, &curve, boundaries, seeds, (lo, hi))
+        }
+        YAxis::Linear | YAxis::Robust => {
+            let (y_lo, y_hi, caption) = match (axis, quantile(&values, 0.01), quantile(&values, 0.99)) {
+                (YAxis::Robust, Some(p1), Some(p99)) if p99 > p1 => {
+                    let pad = (p99 - p1) * 0.1;
+                    (p1 - pad, p99 + pad, format!("{title} (y clipped to the 1–99 % range)"))
+                }
+                _ => {
+                    let (lo, hi) = bounds(values.iter().copied());
+                    (lo, hi, title.to_string())
+                }
+            };
+            let clamp = move |v: f64| v.clamp(y_lo, y_hi);
+            let curve: Vec<(usize, (f64, f64, f64))> = curve.iter().map(|(x, (m, l, h))| (*x, (clamp(*m), clamp(*l), clamp(*h)))).collect();
+            builder.caption(caption, ("sans-serif", 18));
+            let mut chart = builder.build_cartesian_2d(0.0..x_max, y_lo..y_hi)?;
+            chart
+                .configure_mesh()
+                .x_desc(x_label)
+                .y_desc(y_label)
+                .x_label_formatter(&|x| format!("{x:.0}"))
+                .label_style(("sans-serif", 13))
+                .axis_desc_style(("sans-serif", 14))
+                .draw()?;
+            panel_series(&mut chart, &curve, boundaries, seeds, (y_lo, y_hi))
+        }
+    }
+}
+
+/// A panel's mean line, seed range, phase boundaries and legend, on either kind of y axis.
+fn panel_series<'a, DB, Y>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, Y>>,
+    curve: &[(usize, (f64, f64, f64))],
+    boundaries: &[usize],
+    seeds: usize,
+    (y_lo, y_hi): (f64, f64),
+) -> PlotResult
+where
+    DB: DrawingBackend + 'a,
+    DB::ErrorType: 'static,
+    Y: Ranged<ValueType = f64>,
+{
     let colour = COLOURS[0];
     if seeds > 1 {
         let mut band: Vec<(f64, f64)> = curve.iter().map(|(x, (_, _, hi))| (*x as f64, *hi)).collect();
@@ -367,13 +442,14 @@ where
     let rewards: Vec<Vec<f64>> = runs.iter().map(|r| ema(&r.episodes.iter().map(|e| e.1).collect::<Vec<_>>(), alpha)).collect();
     let reward_curve: Vec<(usize, (f64, f64, f64))> = across_seeds(&rewards).into_iter().enumerate().collect();
     let smoothed = format!("EMA, α = {alpha}");
-    panel(&panels[0], "reward per episode", "episode", &format!("return ({smoothed})"), &thin(&reward_curve, 1500), &episode_bounds, seeds)?;
+    // The paper's linear reward panel.
+    panel(&panels[0], "reward per episode", "episode", &format!("return ({smoothed})"), &thin(&reward_curve, 1500), &episode_bounds, seeds, YAxis::Linear)?;
     // The first update of each boundary episode, from the first seed's records.
     let update_bounds: Vec<usize> =
         episode_bounds.iter().filter_map(|&b| runs[0].updates.iter().find(|u| u.1 >= b).map(|u| u.0)).collect();
-    let losses: [(&str, fn(&UpdateRow) -> f64); 3] =
-        [("critic 1 loss", |u| u.2), ("critic 2 loss", |u| u.3), ("actor loss", |u| u.4)];
-    for (area, (name, pick)) in panels[1..].iter().zip(losses) {
+    let losses: [(&str, fn(&UpdateRow) -> f64, YAxis); 3] =
+        [("critic 1 loss", |u| u.2, YAxis::Log), ("critic 2 loss", |u| u.3, YAxis::Log), ("actor loss", |u| u.4, YAxis::Robust)];
+    for (area, (name, pick, axis)) in panels[1..].iter().zip(losses) {
         // Already smoothed when read; the seeds share the stride, so positions align.
         let stride = runs[0].update_stride;
         let series: Vec<Vec<f64>> = runs.iter().map(|r| r.updates.iter().map(pick).collect()).collect();
@@ -382,7 +458,7 @@ where
             area.titled(&format!("{name}: no updates recorded"), ("sans-serif", 16))?;
             continue;
         }
-        panel(area, &format!("{name} per update"), "update", &format!("loss ({smoothed})"), &thin(&curve, 1500), &update_bounds, seeds)?;
+        panel(area, &format!("{name} per update"), "update", &format!("loss ({smoothed})"), &thin(&curve, 1500), &update_bounds, seeds, axis)?;
     }
     Ok(())
 }
