@@ -3,7 +3,7 @@
 Usage: make_demo_fixtures.py EXPERT_MAIN_DATA_HDF5 OUT_DIR
 
 Every file is written with h5py / numpy in the layout the real datasets use (see
-shared/spec/demonstrations.md), so the Rust readers are tested against those layouts, not
+the module docs of src/demos), so the Rust readers are tested against those layouts, not
 against our own writer. The expert episode is read with h5py, which also checks that our Minari
 files open in Python.
 """

@@ -56,7 +56,7 @@ impl Default for FigureOptions {
 }
 
 /// The paper's success rates for three-phase SAC in its code's logs (phase I, II, III, last 100
-/// episodes), copied from `shared/spec/method.md`.
+/// episodes), as `experiments/README.md` lists them.
 pub const PAPER_THREE_PHASE: [(Task, [f64; 4]); 4] = [
     (Task::Microwave, [0.20, 0.90, 0.98, 0.99]),
     (Task::TopBurner, [0.01, 0.16, 0.74, 0.99]),
@@ -64,7 +64,7 @@ pub const PAPER_THREE_PHASE: [(Task, [f64; 4]); 4] = [
     (Task::HingeCabinet, [0.00, 0.00, 0.19, 0.83]),
 ];
 
-/// The paper's other two results, in words (its Section on results, via method.md).
+/// The paper's other two results, in words (its code's logs, as `experiments/README.md` lists them).
 pub const PAPER_BASELINES: [(Method, &str); 2] = [
     (Method::Sac, "0 successes in 473 episodes; critic loss diverging to ~1e22 (microwave)"),
     (Method::SacDemos, "86 % of episodes successful (microwave)"),
@@ -753,9 +753,21 @@ fn report(folder: &Path, runs: &[Run], gaps: &[String], training: &[(Task, Metho
     let (tasks, methods) = (text("task")?, text("method")?);
     let columns = [float("phase_1")?, float("phase_2")?, float("phase_3")?, float("last_100")?];
     let name = folder.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let mut out = format!("# Sweep `{name}`
+    let commits: BTreeMap<String, usize> = runs.iter().fold(BTreeMap::new(), |mut m, r| {
+        *m.entry(r.manifest.git_commit.clone()).or_insert(0) += 1;
+        m
+    });
+    let mut out = format!(
+        "# Sweep `{name}`
 
-");
+Made by kitchen-sac, a reproduction of *Robot Arm Manipulation using Online Behavior Cloning with Softer \
+Actor-Critic* (code <https://github.com/keivalya/arm-manipulation-behavior-cloning>, dataset \
+<https://huggingface.co/datasets/keivalya/arm-manipulation-behavior-cloning>). Runs made at commit{} {}.
+
+",
+        if commits.len() == 1 { "" } else { "s" },
+        commits.iter().map(|(c, n)| format!("`{c}` ({n} run{})", if *n == 1 { "" } else { "s" })).collect::<Vec<_>>().join(", ")
+    );
     out += &backend_section(runs);
     let mut sources: Vec<String> = runs
         .iter()
@@ -778,7 +790,7 @@ fn report(folder: &Path, runs: &[Run], gaps: &[String], training: &[(Task, Metho
         "
 ## Success rates
 
-Share of successful episodes in each phase and over the last 100 episodes: mean over seeds and its 95 % bootstrap interval ({} resamples), from `summary.csv`. The paper's numbers are its code's logs for three-phase SAC (one unseeded run each, human demonstrations, `shared/spec/method.md`).
+Share of successful episodes in each phase and over the last 100 episodes: mean over seeds and its 95 % bootstrap interval ({} resamples), from `summary.csv`. The paper's numbers are its code's logs for three-phase SAC (one unseeded run each, human demonstrations; see `experiments/README.md` in the repository).
 
 ",
         options.resamples
