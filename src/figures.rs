@@ -215,9 +215,14 @@ fn read_runs(folder: &Path, alpha: f64) -> anyhow::Result<(Vec<Run>, Vec<String>
                 let (u, e, c1, c2, a) = (int("update")?, int("episode")?, float("critic_1_loss")?, float("critic_2_loss")?, float("actor_loss")?);
                 let (c1, c2, a) = (ema(&c1, alpha), ema(&c2, alpha), ema(&a, alpha));
                 run.updates = (0..u.len()).step_by(update_stride).map(|i| (u[i], e[i], c1[i], c2[i], a[i])).collect();
+                // What the loss panels draw, small enough to commit with a run's results.
+                write_smoothed_updates(dir, &run.updates, alpha, update_stride)?;
             }
             Ok(_) => {}
-            Err(_) => run.missing.push("updates.parquet".into()),
+            Err(_) => match read_smoothed_updates(dir, alpha, update_stride) {
+                Ok(rows) => run.updates = rows,
+                Err(why) => run.missing.push(format!("updates.parquet ({why})")),
+            },
         }
         if !run.missing.is_empty() {
             gaps.push(format!("{relative}: missing {}", run.missing.join(", ")));
@@ -225,6 +230,48 @@ fn read_runs(folder: &Path, alpha: f64) -> anyhow::Result<(Vec<Run>, Vec<String>
         runs.push(run);
     }
     Ok((runs, gaps))
+}
+
+/// One row of `updates-smoothed.{csv,parquet}`: every `stride`-th update, its losses smoothed
+/// with an EMA of factor `ema_alpha` over every update, as the loss panels draw them.
+#[derive(serde::Serialize)]
+struct SmoothedUpdate {
+    update: usize,
+    episode: usize,
+    critic_1_loss: f64,
+    critic_2_loss: f64,
+    actor_loss: f64,
+    ema_alpha: f64,
+    stride: usize,
+}
+
+const SMOOTHED_COLUMNS: [&str; 7] = ["update", "episode", "critic_1_loss", "critic_2_loss", "actor_loss", "ema_alpha", "stride"];
+
+fn write_smoothed_updates(dir: &Path, rows: &[UpdateRow], alpha: f64, stride: usize) -> anyhow::Result<()> {
+    let records: Vec<SmoothedUpdate> = rows
+        .iter()
+        .map(|&(update, episode, critic_1_loss, critic_2_loss, actor_loss)| SmoothedUpdate { update, episode, critic_1_loss, critic_2_loss, actor_loss, ema_alpha: alpha, stride })
+        .collect();
+    crate::metrics::write_table(&mut crate::metrics::records_frame(&records, &SMOOTHED_COLUMNS)?, dir, "updates-smoothed")?;
+    Ok(())
+}
+
+/// The smoothed, thinned updates a run folder keeps without its full update table (committed
+/// results), if they were made with this smoothing and stride.
+fn read_smoothed_updates(dir: &Path, alpha: f64, stride: usize) -> Result<Vec<UpdateRow>, String> {
+    let frame = read_parquet(&dir.join("updates-smoothed.parquet")).map_err(|_| "and no updates-smoothed.parquet".to_string())?;
+    let ints = |name: &str| -> Result<Vec<usize>, String> { Ok(frame.column(name).map_err(|e| e.to_string())?.i64().map_err(|e| e.to_string())?.into_no_null_iter().map(|v| v as usize).collect()) };
+    let floats = |name: &str| -> Result<Vec<f64>, String> { Ok(frame.column(name).map_err(|e| e.to_string())?.f64().map_err(|e| e.to_string())?.into_no_null_iter().collect()) };
+    let (made_alpha, made_stride) = (floats("ema_alpha")?, ints("stride")?);
+    if made_alpha.first().is_some_and(|&a| a != alpha) || made_stride.first().is_some_and(|&s| s != stride) {
+        return Err(format!(
+            "its updates-smoothed.parquet was made with EMA α = {} and stride {}, not {alpha} and {stride}",
+            made_alpha.first().unwrap_or(&f64::NAN),
+            made_stride.first().unwrap_or(&0)
+        ));
+    }
+    let (u, e, c1, c2, a) = (ints("update")?, ints("episode")?, floats("critic_1_loss")?, floats("critic_2_loss")?, floats("actor_loss")?);
+    Ok((0..u.len()).map(|i| (u[i], e[i], c1[i], c2[i], a[i])).collect())
 }
 
 /// Mean and range over seeds of series indexed 0.., where each seed may be shorter.

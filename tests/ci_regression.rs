@@ -112,6 +112,6 @@ fn check_figures(out: &Path) {
     }
     let report = std::fs::read_to_string(out.join("ci/REPORT.md")).unwrap();
     assert_eq!(report.lines().filter(|l| l.starts_with("| ") && !l.starts_with("| task")).count(), 12, "a row per (task, method)");
-    let backend = format!("All 24 runs were simulated on MuJoCo {} (", kitchen_sac::sim::library_version_string());
+    let backend = format!("All 24 runs were simulated on MuJoCo {}, f32 (", kitchen_sac::sim::library_version_string());
     assert!(report.contains(&backend), "the report names the backend: {report}");
 }

@@ -111,6 +111,21 @@ fn figures_of_a_sweep() {
     }
     assert!(report.contains("None: every run folder has its files."));
 
+    // Committed results keep the smoothed, thinned updates instead of the full table: the
+    // figures drawn from them are the same.
+    let run = folder.join("microwave/three-phase/seed-0");
+    assert!(run.join("updates-smoothed.parquet").is_file() && run.join("updates-smoothed.csv").is_file());
+    let before = std::fs::read(folder.join("figures/figure-5-microwave-three-phase.svg")).unwrap();
+    std::fs::remove_file(run.join("updates.parquet")).unwrap();
+    let out = figures(&folder);
+    assert!(out.status.success() && !String::from_utf8_lossy(&out.stderr).contains("gap:"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(std::fs::read(folder.join("figures/figure-5-microwave-three-phase.svg")).unwrap(), before, "same figure from the smoothed updates");
+    // Other smoothing than the file's is a gap that says why.
+    let out = Command::new(BIN).arg("figures").arg(&folder).args(["--ema-alpha", "0.5"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("made with EMA α = 0.3"), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = figures(&folder);
+    assert!(out.status.success());
+
     // A run with a missing file is a marked gap, not a silent hole.
     std::fs::remove_file(folder.join("slide-cabinet/sac/seed-2/episodes.parquet")).unwrap();
     let out = figures(&folder);
