@@ -472,6 +472,9 @@ macro_rules! render {
     }};
 }
 
+/// A loss panel: its name, the column it draws, its y axis.
+type LossPanel = (&'static str, fn(&UpdateRow) -> f64, YAxis);
+
 /// The four panels of one (method, task).
 fn draw_training<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, runs: &[&Run], alpha: f64) -> PlotResult
 where
@@ -494,7 +497,7 @@ where
     // The first update of each boundary episode, from the first seed's records.
     let update_bounds: Vec<usize> =
         episode_bounds.iter().filter_map(|&b| runs[0].updates.iter().find(|u| u.1 >= b).map(|u| u.0)).collect();
-    let losses: [(&str, fn(&UpdateRow) -> f64, YAxis); 3] =
+    let losses: [LossPanel; 3] =
         [("critic 1 loss", |u| u.2, YAxis::Log), ("critic 2 loss", |u| u.3, YAxis::Log), ("actor loss", |u| u.4, YAxis::Robust)];
     for (area, (name, pick, axis)) in panels[1..].iter().zip(losses) {
         // Already smoothed when read; the seeds share the stride, so positions align.
