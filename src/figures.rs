@@ -225,7 +225,12 @@ fn read_runs(folder: &Path, alpha: f64) -> anyhow::Result<(Vec<Run>, Vec<String>
             },
         }
         if !run.missing.is_empty() {
-            gaps.push(format!("{relative}: missing {}", run.missing.join(", ")));
+            if run.manifest.status == crate::sweep::RunStatus::Running {
+                // Its tables are written when it ends.
+                gaps.push(format!("{relative}: still running (started {}), no records yet", run.manifest.started));
+            } else {
+                gaps.push(format!("{relative}: missing {}", run.missing.join(", ")));
+            }
         }
         runs.push(run);
     }
@@ -684,13 +689,18 @@ where
 pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<FiguresReport> {
     register_font();
     let (runs, gaps) = read_runs(folder, options.ema_alpha)?;
+    let mut warnings = Vec::new();
+    if !folder.join("summary.parquet").exists() {
+        // A sweep writes its summary when it ends; one still running has none yet.
+        crate::sweep::write_summary(folder)?;
+        warnings.push(format!("{}: no summary yet (a sweep still running?); made one from the run folders present", folder.display()));
+    }
     let out = folder.join("figures");
     std::fs::create_dir_all(&out)?;
     let mut files = Vec::new();
     let synthetic = runs.iter().any(|r| r.manifest.demonstrations.as_ref().is_some_and(|d| d.synthetic));
     let demo_label = if synthetic { " (synthetic scripted demonstrations)" } else { "" };
     let all_backends = backends(&runs);
-    let mut warnings = Vec::new();
     if all_backends.len() > 1 {
         warnings.push(format!(
             "{}: MIXED BACKENDS: these runs were computed with different MuJoCo releases or precisions ({}); their physics differ after \
