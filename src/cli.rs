@@ -424,6 +424,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Bench { command: BenchCommand::Expert { tasks, presets, episodes } } => {
             let tasks = if tasks.is_empty() { Task::ALL.to_vec() } else { tasks };
+            eprintln!("physics backend: {}", kitchen_sac::sim::backend());
             let rows = bench::expert::run(&tasks, &presets, episodes)?;
             print!("{}", bench::expert::format_report(&rows));
             Ok(ExitCode::SUCCESS)
