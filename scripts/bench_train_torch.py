@@ -20,10 +20,9 @@ import time
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_update_torch import Actor, Twin, augment  # noqa: E402
+from bench_update_torch import networks, sac_step  # noqa: E402
 
 
 def make_env(steps):
@@ -56,11 +55,8 @@ def main():
     obs, _ = env.reset(seed=0)
     s = observation(obs)
     obs_size, act_size, hidden, batch = s.size, 9, [512, 512], 64
-    actor, critic, target = Actor(obs_size, act_size, hidden), Twin(obs_size, act_size, hidden), Twin(obs_size, act_size, hidden)
-    target.load_state_dict(critic.state_dict())
-    actor_opt = torch.optim.Adam(actor.parameters(), lr=1e-4)
-    critic_opt = torch.optim.Adam(critic.parameters(), lr=1e-4)
-    alpha, gamma, tau = 0.1, 0.99, 0.005
+    nets = networks(obs_size, act_size, hidden)
+    actor = nets[0]
 
     # Expert store past the warm-up (random values: they do not change the cost) and an agent
     # store of the buffer's capacity.
@@ -77,26 +73,7 @@ def main():
         return parts
 
     def update(parts):
-        s_, a_, r_, s2_, m_ = parts
-        s_, a_, r_ = augment(s_), augment(a_), r_ * 100
-        with torch.no_grad():
-            a2, logp2 = actor.sample(s2_)
-            q1t, q2t = target(s2_, a2)
-            y = r_ + m_ * gamma * (torch.min(q1t, q2t) - alpha * logp2)
-        q1, q2 = critic(s_, a_)
-        critic_loss = F.mse_loss(q1, y) + F.mse_loss(q2, y)
-        critic_opt.zero_grad()
-        critic_loss.backward()
-        critic_opt.step()
-        pi, logp = actor.sample(s_)
-        q1p, q2p = critic(s_, pi)
-        actor_loss = (alpha * logp - torch.min(q1p, q2p)).mean()
-        actor_opt.zero_grad()
-        actor_loss.backward()
-        actor_opt.step()
-        with torch.no_grad():
-            for t, p in zip(target.parameters(), critic.parameters()):
-                t.mul_(1 - tau).add_(p, alpha=tau)
+        critic_loss, actor_loss = sac_step(*nets, *parts)
         return critic_loss.item(), actor_loss.item()
 
     times = dict(physics=0.0, updates=0.0, sampling=0.0, acting=0.0, records=0.0)

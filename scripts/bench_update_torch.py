@@ -57,41 +57,50 @@ def augment(x):
     return x + torch.randn_like(x) * (0.1 * x.abs().mean())
 
 
+def sac_step(actor, critic, target, actor_opt, critic_opt, s, a, r, s2, m, alpha=0.1, gamma=0.99, tau=0.005):
+    """One gradient step on a sampled batch, as `Sac::update`: augmentation, rewards x100, the
+    critics, the actor, the soft target update. Returns the critic and actor losses."""
+    s, a, r = augment(s), augment(a), r * 100
+    with torch.no_grad():
+        a2, logp2 = actor.sample(s2)
+        q1t, q2t = target(s2, a2)
+        y = r + m * gamma * (torch.min(q1t, q2t) - alpha * logp2)
+    q1, q2 = critic(s, a)
+    critic_loss = F.mse_loss(q1, y) + F.mse_loss(q2, y)
+    critic_opt.zero_grad()
+    critic_loss.backward()
+    critic_opt.step()
+    pi, logp = actor.sample(s)
+    q1p, q2p = critic(s, pi)
+    actor_loss = (alpha * logp - torch.min(q1p, q2p)).mean()
+    actor_opt.zero_grad()
+    actor_loss.backward()
+    actor_opt.step()
+    with torch.no_grad():
+        for t, p in zip(target.parameters(), critic.parameters()):
+            t.mul_(1 - tau).add_(p, alpha=tau)
+    return critic_loss, actor_loss
+
+
+def networks(obs, act, hidden):
+    """Actor, critics, target critics and the two Adam optimisers of the paper (lr 1e-4)."""
+    actor, critic, target = Actor(obs, act, hidden), Twin(obs, act, hidden), Twin(obs, act, hidden)
+    target.load_state_dict(critic.state_dict())
+    return actor, critic, target, torch.optim.Adam(actor.parameters(), lr=1e-4), torch.optim.Adam(critic.parameters(), lr=1e-4)
+
+
 def bench(threads, updates, warmup, obs=63, act=9, hidden=(512, 512), batch=64):
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    hidden = list(hidden)
-    actor, critic, target = Actor(obs, act, hidden), Twin(obs, act, hidden), Twin(obs, act, hidden)
-    target.load_state_dict(critic.state_dict())
-    actor_opt = torch.optim.Adam(actor.parameters(), lr=1e-4)
-    critic_opt = torch.optim.Adam(critic.parameters(), lr=1e-4)
+    nets = networks(obs, act, list(hidden))
     n = 10_000
     S, A, S2 = torch.rand(n, obs) * 2 - 1, torch.rand(n, act) * 2 - 1, torch.rand(n, obs) * 2 - 1
     R = (torch.rand(n, 1) < 0.1).float()
     M = 1 - R
-    alpha, gamma, tau = 0.1, 0.99, 0.005
 
     def update():
         idx = torch.randint(0, n, (batch,))
-        s, a, r, s2, m = augment(S[idx]), augment(A[idx]), R[idx] * 100, S2[idx], M[idx]
-        with torch.no_grad():
-            a2, logp2 = actor.sample(s2)
-            q1t, q2t = target(s2, a2)
-            y = r + m * gamma * (torch.min(q1t, q2t) - alpha * logp2)
-        q1, q2 = critic(s, a)
-        critic_loss = F.mse_loss(q1, y) + F.mse_loss(q2, y)
-        critic_opt.zero_grad()
-        critic_loss.backward()
-        critic_opt.step()
-        pi, logp = actor.sample(s)
-        q1p, q2p = critic(s, pi)
-        actor_loss = (alpha * logp - torch.min(q1p, q2p)).mean()
-        actor_opt.zero_grad()
-        actor_loss.backward()
-        actor_opt.step()
-        with torch.no_grad():
-            for t, p in zip(target.parameters(), critic.parameters()):
-                t.mul_(1 - tau).add_(p, alpha=tau)
+        sac_step(*nets, S[idx], A[idx], R[idx], S2[idx], M[idx])
 
     for _ in range(warmup):
         update()
