@@ -65,17 +65,26 @@ test -f /usr/include/mujoco/mujoco.h || { say "libmujoco-dev installed but /usr/
 # --- 2. the kitchen model -----------------------------------------------------------------
 download="$(mktemp -d)"
 trap 'rm -rf "$download"' EXIT
+
+# fetch_wheel FILE SHA256 PIP_ARGS...: downloads FILE from PyPI into $download (no dependencies,
+# binary only), checks its sha256 and leaves its path in $wheel.
+fetch_wheel() {
+  local file="$1" sha256="$2"
+  shift 2
+  say "downloading $file from PyPI"
+  python3 -m pip download --no-deps --only-binary=:all: --dest "$download" -q "$@"
+  wheel="$download/$file"
+  test -f "$wheel" || { say "pip did not produce $file"; exit 1; }
+  local actual
+  actual="$(sha256sum "$wheel" | cut -d' ' -f1)"
+  if [ "$actual" != "$sha256" ]; then
+    say "sha256 mismatch for $file: expected $sha256, got $actual"; exit 1
+  fi
+}
 if [ -f "$stamp" ]; then
   say "kitchen model present in $model_dir"
 else
-  say "downloading $wheel_name from PyPI"
-  python3 -m pip download --no-deps --only-binary=:all: --dest "$download" -q gymnasium-robotics==1.4.2
-  wheel="$download/$wheel_name"
-  test -f "$wheel" || { say "pip did not produce $wheel_name"; exit 1; }
-  actual="$(sha256sum "$wheel" | cut -d' ' -f1)"
-  if [ "$actual" != "$wheel_sha256" ]; then
-    say "sha256 mismatch for $wheel_name: expected $wheel_sha256, got $actual"; exit 1
-  fi
+  fetch_wheel "$wheel_name" "$wheel_sha256" gymnasium-robotics==1.4.2
   rm -rf "$model_dir.partial"
   mkdir -p "$model_dir.partial"
   python3 - "$wheel" "$model_dir.partial" <<'PY'
@@ -108,15 +117,8 @@ if [ -f "$mujoco_stamp" ]; then
   say "MuJoCo 3.3.7 present in $mujoco_dir"
   exit 0
 fi
-say "downloading $mujoco_wheel from PyPI"
-python3 -m pip download --no-deps --only-binary=:all: --dest "$download" -q \
+fetch_wheel "$mujoco_wheel" "$mujoco_sha256" \
   --implementation cp --python-version 3.11 --abi cp311 --platform manylinux_2_28_x86_64 mujoco==3.3.7
-wheel="$download/$mujoco_wheel"
-test -f "$wheel" || { say "pip did not produce $mujoco_wheel"; exit 1; }
-actual="$(sha256sum "$wheel" | cut -d' ' -f1)"
-if [ "$actual" != "$mujoco_sha256" ]; then
-  say "sha256 mismatch for $mujoco_wheel: expected $mujoco_sha256, got $actual"; exit 1
-fi
 rm -rf "$mujoco_dir.partial"
 mkdir -p "$mujoco_dir.partial"
 python3 - "$wheel" "$mujoco_dir.partial" <<'PY'
