@@ -109,6 +109,11 @@ fn bf16_bits(x: f32) -> u16 {
     if bits & 0x7FFF_FFFF > 0x7F80_0000 { quiet_nan } else { rounded }
 }
 
+/// One f32 → bf16, as [`to_bf16`] converts a slice.
+pub fn bf16_of(x: f32) -> bf16 {
+    bf16::from_bits(bf16_bits(x))
+}
+
 /// f32 → bf16 (see [`bf16_bits`]) for a slice.
 #[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
 pub fn to_bf16(source: &[f32], out: &mut [bf16]) {

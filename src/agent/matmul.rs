@@ -14,7 +14,7 @@ use candle_core::{bail, CpuStorage, InplaceOp2, Layout, Result, Storage, Tensor}
 use half::bf16;
 
 use super::config::Precision;
-use super::kernels::to_bf16;
+use super::kernels::{bf16_of, to_bf16};
 use crate::onednn::{Matmul, MatmulSpec, Strided};
 
 /// A bf16 copy of a parameter's value, row-major with the parameter's shape.
@@ -51,11 +51,6 @@ pub enum Weights<'a> {
     Mirror { mirror: &'a Mirror, transposed: bool },
 }
 
-struct Entry {
-    spec: MatmulSpec,
-    plan: Matmul,
-}
-
 /// The plans and conversion buffers of one multiplying place (see the module docs).
 #[derive(Default)]
 pub struct Site {
@@ -64,7 +59,7 @@ pub struct Site {
 
 #[derive(Default)]
 struct SiteState {
-    entries: Vec<Entry>,
+    plans: Vec<Matmul>,
     src_bf16: Vec<bf16>,
     weights_bf16: Vec<bf16>,
 }
@@ -102,23 +97,22 @@ fn gather_bf16(values: &[f32], offset: usize, s: Strided, out: &mut Vec<bf16>) -
     } else {
         for r in 0..s.rows {
             for c in 0..s.cols {
-                out[r * s.cols + c] = bf16::from_f32(values[offset + r * s.row_stride + c * s.col_stride]);
+                out[r * s.cols + c] = bf16_of(values[offset + r * s.row_stride + c * s.col_stride]);
             }
         }
     }
     Ok(Strided::row_major(s.rows, s.cols))
 }
 
-fn plan_for(entries: &mut Vec<Entry>, spec: MatmulSpec) -> Result<&mut Matmul> {
-    let index = match entries.iter().position(|e| e.spec == spec) {
+fn plan_for(plans: &mut Vec<Matmul>, spec: MatmulSpec) -> Result<&mut Matmul> {
+    let index = match plans.iter().position(|p| *p.spec() == spec) {
         Some(i) => i,
         None => {
-            let plan = Matmul::new(spec).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
-            entries.push(Entry { spec, plan });
-            entries.len() - 1
+            plans.push(Matmul::new(spec).map_err(|e| candle_core::Error::Msg(e.to_string()))?);
+            plans.len() - 1
         }
     };
-    Ok(&mut entries[index].plan)
+    Ok(&mut plans[index])
 }
 
 struct Product<'a> {
@@ -151,7 +145,7 @@ impl InplaceOp2 for Product<'_> {
             None => None,
         };
         let mut state = self.site.state.lock().expect("not poisoned");
-        let SiteState { entries, src_bf16, weights_bf16 } = &mut *state;
+        let SiteState { plans, src_bf16, weights_bf16 } = &mut *state;
         match (self.precision, self.weights) {
             (Precision::F32, Weights::Tensor(w)) => {
                 let (guard, w_layout) = w.storage_and_layout();
@@ -159,7 +153,7 @@ impl InplaceOp2 for Product<'_> {
                 let (w_s, w_offset) = strided(w_layout)?;
                 let w_values = f32_values(w_storage, "matmul weights")?;
                 let spec = MatmulSpec { src: src_s, weights: w_s, dst: dst_s, bf16_inputs: false, bias: bias.is_some(), relu: self.relu };
-                plan_for(entries, spec)?.run_f32(&src_values[src_offset..], &w_values[w_offset..], bias, dst_values)
+                plan_for(plans, spec)?.run_f32(&src_values[src_offset..], &w_values[w_offset..], bias, dst_values)
             }
             (Precision::Bf16, weights) => {
                 let src_b = gather_bf16(src_values, src_offset, src_s, src_bf16)?;
@@ -178,7 +172,7 @@ impl InplaceOp2 for Product<'_> {
                     }
                 };
                 let spec = MatmulSpec { src: src_b, weights: w_s, dst: dst_s, bf16_inputs: true, bias: bias.is_some(), relu: self.relu };
-                plan_for(entries, spec)?.run_bf16(src_bf16, w_values, bias, dst_values)
+                plan_for(plans, spec)?.run_bf16(src_bf16, w_values, bias, dst_values)
             }
             (Precision::F32, Weights::Mirror { .. }) => bail!("matmul: a bf16 mirror in an f32 product"),
         }

@@ -143,13 +143,11 @@ impl Sac {
     /// stream of noise. bf16 products on a CPU without AMX fall back to f32, with a message.
     pub fn new(obs_size: usize, act_size: usize, config: SacConfig, seed: u64) -> Result<Sac> {
         let device = Device::Cpu;
-        let precision = match (config.precision, crate::onednn::amx_unavailable()) {
-            (Precision::Bf16, Some(reason)) => {
-                eprintln!("sac.precision = \"bf16\" asked, but {reason}; the products run in f32");
-                Precision::F32
-            }
-            (asked, _) => asked,
-        };
+        let precision = config.precision.effective();
+        if precision != config.precision {
+            let reason = crate::onednn::amx_unavailable().unwrap_or_default();
+            eprintln!("sac.precision = \"{}\" asked, but {reason}; the products run in {}", config.precision.name(), precision.name());
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let actor = Actor::new(obs_size, act_size, &config.hidden, config.log_std_bounds, precision, &mut rng, &device)?;
         let critic = TwinCritic::new(obs_size, act_size, &config.hidden, precision, &mut rng, &device)?;
