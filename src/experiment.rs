@@ -3,7 +3,7 @@
 //!
 //! A file names a `preset` (environment options and the paper's SAC values), `tasks`, `seeds`,
 //! and one table per method under `[methods]` (empty, or with `phases` replacing the method's
-//! schedule). `[env]`, `[sac]`, `[run]` and `[demos]` override the preset's values key by key;
+//! schedule and `seeds` replacing the top-level list for that method). `[env]`, `[sac]`, `[run]` and `[demos]` override the preset's values key by key;
 //! `[methods.<m>.sac]` overrides SAC values for one method. Defaults, preset, file and
 //! per-method overrides compose in that order, and the result of each run is written beside its
 //! results (`config.json`).
@@ -62,6 +62,9 @@ fn default_preset() -> Preset {
 #[serde(deny_unknown_fields)]
 struct MethodTable {
     phases: Option<Vec<Phase>>,
+    /// This method's seeds instead of the top-level list (a grid that gives the baselines
+    /// fewer seeds than the method under study).
+    seeds: Option<Vec<u64>>,
     #[serde(default)]
     sac: toml::Table,
 }
@@ -104,7 +107,8 @@ impl RunSpec {
     }
 }
 
-/// A validated experiment: its name and its grid, in a fixed order (task, method, seed).
+/// A validated experiment: its name and its grid, in a fixed order: the first seed of every
+/// (task, method), then the second, and so on (within a seed: task, then method).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Experiment {
     pub name: String,
@@ -178,18 +182,34 @@ impl Experiment {
             }
             let method_sac: SacConfig = overlay(&sac, &parsed.sac, &format!("{key}.sac")).map_err(|(k, m)| fail(&k, m))?;
             method_sac.validate().map_err(|e| fail(&format!("{key}.sac.{}", e.key), format!("{} {}", e.value, e.expected)))?;
-            methods.push((method, schedule, method_sac));
+            let seeds = parsed.seeds.unwrap_or_else(|| raw.seeds.clone());
+            if seeds.is_empty() {
+                return Err(fail(&format!("{key}.seeds"), "empty: expected at least one seed (or no key: the top-level seeds)".into()));
+            }
+            if dedup_len(&seeds) != seeds.len() {
+                return Err(fail(&format!("{key}.seeds"), "lists the same value twice".into()));
+            }
+            methods.push((method, schedule, method_sac, seeds));
         }
-        if methods.iter().any(|(m, _, _)| m.uses_demonstrations()) && demos.is_none() {
+        if methods.iter().any(|(m, _, _, _)| m.uses_demonstrations()) && demos.is_none() {
             return Err(fail("demos", "missing: a method uses demonstrations; add e.g. `[demos]` with `source = \"scripted\"` and `episodes = 50`".into()));
         }
 
-        let mut runs = Vec::new();
+        let mut envs = Vec::new();
         for &task in &raw.tasks {
             let env = KitchenConfig { tasks: vec![task], ..env.clone() };
             env.validate().map_err(|e| fail(&format!("env.{}", e.key), format!("{} {}", e.value, e.expected)))?;
-            for (method, schedule, method_sac) in &methods {
-                for &seed in &raw.seeds {
+            envs.push((task, env));
+        }
+        // Seed by seed (the k-th seed of every method's list), then task, then method: a sweep
+        // cut short holds whole first seeds rather than every seed of its first task.
+        let ranks = methods.iter().map(|(_, _, _, seeds)| seeds.len()).max().unwrap_or(0);
+        let mut runs = Vec::new();
+        for rank in 0..ranks {
+            for (task, env) in &envs {
+                let task = *task;
+                for (method, schedule, method_sac, seeds) in &methods {
+                    let Some(&seed) = seeds.get(rank) else { continue };
                     let run = RunConfig {
                         sac: method_sac.clone(),
                         schedule: schedule.clone(),
@@ -285,9 +305,13 @@ mod tests {
         let e = parse(GOOD).unwrap();
         assert_eq!(e.name, "test");
         assert_eq!(e.runs.len(), 2 * 2 * 2);
-        let labels: Vec<String> = e.runs.iter().take(4).map(RunSpec::label).collect();
-        assert_eq!(labels, ["microwave / sac / seed 0", "microwave / sac / seed 1", "microwave / three-phase / seed 0", "microwave / three-phase / seed 1"]);
-        let three = &e.runs[2];
+        let labels: Vec<String> = e.runs.iter().take(5).map(RunSpec::label).collect();
+        assert_eq!(
+            labels,
+            ["microwave / sac / seed 0", "microwave / three-phase / seed 0", "top burner / sac / seed 0", "top burner / three-phase / seed 0", "microwave / sac / seed 1"],
+            "seed by seed, then task, then method"
+        );
+        let three = &e.runs[1];
         assert_eq!(three.run.schedule.total_episodes(), 3);
         assert_eq!(three.run.sac.hidden, vec![32, 32]);
         assert_eq!(three.run.sac.batch_size, 64, "untouched keys keep the paper's values");
@@ -297,6 +321,30 @@ mod tests {
         assert_eq!(three.relative_dir(), PathBuf::from("microwave/three-phase/seed-0"));
         let shards: Vec<usize> = (0..3).map(|i| e.shard(i, 3).len()).collect();
         assert_eq!(shards, vec![3, 3, 2]);
+    }
+
+    #[test]
+    fn a_method_can_have_seeds_of_its_own() {
+        let e = parse(&GOOD.replace("[methods.sac]", "[methods.sac]\nseeds = [0]").replace("seeds = [0, 1]", "seeds = [0, 1, 2]")).unwrap();
+        let labels: Vec<String> = e.runs.iter().map(RunSpec::label).collect();
+        assert_eq!(
+            labels,
+            [
+                "microwave / sac / seed 0",
+                "microwave / three-phase / seed 0",
+                "top burner / sac / seed 0",
+                "top burner / three-phase / seed 0",
+                "microwave / three-phase / seed 1",
+                "top burner / three-phase / seed 1",
+                "microwave / three-phase / seed 2",
+                "top burner / three-phase / seed 2",
+            ]
+        );
+        let err = error_of(&GOOD.replace("[methods.sac]", "[methods.sac]\nseeds = []"));
+        assert_eq!(err.key, "methods.sac.seeds", "{err}");
+        let err = error_of(&GOOD.replace("[methods.sac]", "[methods.sac]\nseeds = [3, 3]"));
+        assert_eq!(err.key, "methods.sac.seeds", "{err}");
+        assert!(err.message.contains("twice"), "{err}");
     }
 
     fn error_of(text: &str) -> ExperimentError {

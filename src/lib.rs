@@ -14,6 +14,7 @@
 //! - [`schedule`]: the phases and their expert ratios; [`method`]: the three compared methods;
 //! - [`agent`]: Soft Actor-Critic on candle;
 //! - [`run`]: one training run (method × environment × seed) and its records;
+//! - [`policy`]: saved policies (safetensors and a card), written by runs, read to evaluate;
 //! - [`experiment`]: experiment files (TOML), validated and expanded into a grid of runs;
 //! - [`sweep`]: the grid's runs in parallel, their files, resume and shards;
 //! - [`metrics`]: records as CSV and Parquet tables, and the sweep summary;
@@ -34,6 +35,7 @@ pub mod figures;
 pub mod method;
 pub mod metrics;
 pub mod onednn;
+pub mod policy;
 pub mod rollout;
 pub mod run;
 pub mod schedule;

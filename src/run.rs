@@ -83,6 +83,18 @@ pub trait Sink {
     }
     /// A checkpoint between two episodes: with the records so far, all a run needs to go on.
     fn checkpoint(&mut self, _checkpoint: &Checkpoint<'_>) {}
+    /// The agent to keep, handed over with each checkpoint and once more when the run is done
+    /// (`final_policy`); a sink saves it or not.
+    fn policy(&mut self, _agent: &Sac, _point: PolicyPoint) {}
+}
+
+/// When a policy is handed to [`Sink::policy`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PolicyPoint {
+    pub episodes_done: usize,
+    pub env_steps: usize,
+    /// The run is done: this is the trained policy.
+    pub final_policy: bool,
 }
 
 /// Where a run stands between two episodes, borrowed for writing (see [`TrainState`]).
@@ -379,8 +391,10 @@ pub fn train_profiled<E: Environment>(
                 sampling_rng: &sampling_rng,
                 env_rng: env.random_state(),
             });
+            sink.policy(&agent, PolicyPoint { episodes_done: episode + 1, env_steps, final_policy: false });
         }
     }
+    sink.policy(&agent, PolicyPoint { episodes_done: total_episodes, env_steps, final_policy: true });
     let outcome = RunOutcome::Done { episodes: total_episodes, env_steps, updates };
     sink.finished(&outcome);
     Ok(outcome)

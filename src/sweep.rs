@@ -37,8 +37,9 @@ use crate::demos::DemonstrationSet;
 use crate::env::kitchen::{KitchenEnv, KitchenModel, ObservationLayout, Task};
 use crate::experiment::{Experiment, RunSpec};
 use crate::metrics::{self, records_frame, summarise_episodes, write_table};
-use crate::agent::UpdateInfo;
-use crate::run::{train_from, Checkpoint, EpisodeRecord, EvaluationRecord, MemorySink, RunOutcome, Sink, TrainState, UpdateRecord};
+use crate::agent::{Sac, UpdateInfo};
+use crate::policy;
+use crate::run::{train_from, Checkpoint, EpisodeRecord, EvaluationRecord, MemorySink, PolicyPoint, RunOutcome, Sink, TrainState, UpdateRecord};
 
 pub const MANIFEST: &str = "manifest.json";
 pub const CONFIG: &str = "config.json";
@@ -288,6 +289,7 @@ struct RunSink {
     progress: Progress,
     checkpoint_every: usize,
     dir: PathBuf,
+    policy: policy::SaveContext,
 }
 
 /// The records of a checkpoint, read back (update records as plain tuples: the binary format
@@ -357,6 +359,11 @@ impl Sink for RunSink {
         // A checkpoint that cannot be written costs only a longer resume; the run goes on.
         if let Err(e) = save_checkpoint(&self.dir.join(CHECKPOINT), checkpoint, &records) {
             eprintln!("{}: cannot write a checkpoint: {e}", self.progress.label);
+        }
+    }
+    fn policy(&mut self, agent: &Sac, point: PolicyPoint) {
+        if let Err(e) = policy::save(&self.dir, agent, &self.policy, point.episodes_done, point.env_steps, point.final_policy) {
+            eprintln!("{}: cannot save the policy: {e:#}", self.progress.label);
         }
     }
 }
@@ -545,11 +552,20 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         manifest.started = previous.started;
     }
     write_json(&dir.join(MANIFEST), &manifest)?;
+    let observation_parts = KitchenEnv::with_model(context.model.clone(), spec.env.clone())?.observation_parts();
     let mut sink = RunSink {
         records: MemorySink::default(),
         progress,
         checkpoint_every: spec.checkpoint_every,
         dir: dir.to_path_buf(),
+        policy: policy::SaveContext {
+            task: spec.task,
+            method: spec.method.name().to_string(),
+            seed: spec.seed,
+            layout: spec.env.observation,
+            observation_parts,
+            git_commit: git_commit(),
+        },
     };
     let state = resume.map(|(state, records)| {
         eprintln!("{}: resuming from its checkpoint after episode {}", spec.label(), state.next_episode);

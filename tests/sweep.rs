@@ -92,9 +92,13 @@ fn two_shards_make_exactly_the_unsharded_sweep() {
     let b = records(&sharded.join("results/tiny"));
     assert_eq!(a.len(), 8 * 3, "8 runs × (episodes, updates, evaluations)");
     assert_eq!(a, b);
-    for file in ["episodes.parquet", "updates.parquet", "evaluations.parquet", "config.json", "manifest.json"] {
+    for file in ["episodes.parquet", "updates.parquet", "evaluations.parquet", "config.json", "manifest.json", "policy/policy.json", "policy/actor.safetensors", "policy/critic.safetensors"] {
         assert!(whole.join("results/tiny/slide-cabinet/three-phase/seed-1").join(file).exists(), "{file}");
     }
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(whole.join("results/tiny/slide-cabinet/three-phase/seed-1/policy/policy.json")).unwrap()).unwrap();
+    assert_eq!((card["final_policy"].as_bool(), card["after_episode"].as_u64(), card["seed"].as_u64()), (Some(true), Some(2), Some(1)), "{card}");
+    assert_eq!(card["observation"]["size"], 61, "59 + the slide's achieved and desired goal: {card}");
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(whole.join("results/tiny/microwave/three-phase/seed-0/manifest.json")).unwrap()).unwrap();
     assert_eq!(manifest["status"], "done");

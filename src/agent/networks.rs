@@ -94,6 +94,22 @@ impl Param {
         })
     }
 
+    /// The shape of the value (a weight is (fan_in, fan_out)).
+    pub fn dims(&self) -> &[usize] {
+        &self.dims
+    }
+
+    /// Replaces the value (a saved policy's), keeping the state's layout; Adam's moments, if
+    /// any, are zeroed: a loaded network acts, it does not go on training.
+    pub fn set_value(&mut self, values: &[f32]) -> Result<()> {
+        if values.len() != self.len {
+            bail!("a value of {} elements for a parameter of shape {:?}", values.len(), self.dims);
+        }
+        let mut state = values.to_vec();
+        state.resize(self.state.dims1()?, 0.0);
+        self.set_state_vec(state)
+    }
+
     /// The whole state (the value, and for a trained parameter its Adam moments), copied out.
     pub fn state_vec(&self) -> Result<Vec<f32>> {
         self.state.to_vec1::<f32>()
@@ -299,6 +315,12 @@ impl Mlp {
         self.layers.iter_mut().flat_map(|l| [&mut l.weight, &mut l.bias]).collect()
     }
 
+    /// The names of [`Mlp::params`], in the same order, each under `prefix`: `{prefix}.{i}.weight`
+    /// and `{prefix}.{i}.bias` for layer `i`.
+    pub fn param_names(&self, prefix: &str) -> Vec<String> {
+        (0..self.layers.len()).flat_map(|i| [format!("{prefix}.{i}.weight"), format!("{prefix}.{i}.bias")]).collect()
+    }
+
     pub fn frozen_copy(&self, device: &Device) -> Result<Mlp> {
         Ok(Mlp { layers: self.layers.iter().map(|l| l.frozen_copy(device)).collect::<Result<_>>()?, relu_last: self.relu_last })
     }
@@ -493,6 +515,22 @@ impl Actor {
         out.extend([&mut self.mean.weight, &mut self.mean.bias, &mut self.log_std.weight, &mut self.log_std.bias]);
         out
     }
+
+    /// The names of [`Actor::params`], in the same order: `trunk.{i}.weight`, `trunk.{i}.bias`,
+    /// then `mean.weight`, `mean.bias`, `log_std.weight`, `log_std.bias`.
+    pub fn param_names(&self) -> Vec<String> {
+        let mut names = self.trunk.param_names("trunk");
+        names.extend(["mean.weight", "mean.bias", "log_std.weight", "log_std.bias"].map(String::from));
+        names
+    }
+
+    /// The deterministic action `tanh(μ(obs))` for one observation, through a trace of batch 1.
+    pub fn deterministic_action(&self, trace: &ActorTrace, obs: &[f64]) -> Result<Vec<f64>> {
+        let values: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+        fill(&trace.trunk.input, &values)?;
+        self.mean_action(trace)?;
+        read("action", &[&trace.actions], |a| a[0].iter().map(|&x| f64::from(x)).collect())
+    }
 }
 
 /// Two independent Q-networks over `[observation, action]`.
@@ -527,6 +565,13 @@ impl TwinCritic {
         let mut out = self.q1.params_mut();
         out.extend(self.q2.params_mut());
         out
+    }
+
+    /// The names of [`TwinCritic::params`], in the same order: `q1.{i}.*`, then `q2.{i}.*`.
+    pub fn param_names(&self) -> Vec<String> {
+        let mut names = self.q1.param_names("q1");
+        names.extend(self.q2.param_names("q2"));
+        names
     }
 }
 

@@ -274,9 +274,7 @@ impl Sac {
 
     /// The deterministic action `tanh(μ(s))`, for evaluation.
     pub fn act_deterministic(&self, obs: &[f64]) -> Result<Vec<f64>> {
-        self.load_observation(obs)?;
-        self.actor.mean_action(&self.acting)?;
-        self.acting_actions()
+        self.actor.deterministic_action(&self.acting, obs)
     }
 
     /// The paper's augmentation: `x + N(0, (scale · mean|x|)²)` with one std for the batch.

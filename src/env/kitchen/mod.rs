@@ -219,6 +219,20 @@ impl KitchenEnv {
     }
 }
 
+impl KitchenEnv {
+    /// What the observation vector holds, part by part, in order, with each part's length
+    /// (written beside saved policies, so a reader can build observations without this code).
+    pub fn observation_parts(&self) -> Vec<(String, usize)> {
+        let plain = self.kitchen.model().nq() + self.kitchen.model().nv();
+        let mut parts = vec![(format!("observation: robot joint positions and velocities, object positions and velocities (qpos {}, qvel {})", self.kitchen.model().nq(), self.kitchen.model().nv()), plain)];
+        if self.config.observation == ObservationLayout::GoalConditioned {
+            parts.extend(self.config.tasks.iter().map(|t| (format!("achieved goal: {} joint positions", t.name()), t.goal().len())));
+            parts.extend(self.config.tasks.iter().map(|t| (format!("desired goal: {} joint positions", t.name()), t.goal().len())));
+        }
+        parts
+    }
+}
+
 impl Environment for KitchenEnv {
     type Info = KitchenInfo;
 
