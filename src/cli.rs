@@ -71,6 +71,23 @@ enum Command {
         #[arg(long)]
         fresh: bool,
     },
+    /// Evaluate a run's saved policy (deterministic actions) on fresh seeds: success rate and
+    /// mean return with 95 % bootstrap intervals, printed and written as tables.
+    Evaluate {
+        /// A run folder, e.g. results/results/microwave/three-phase/seed-0.
+        run_dir: PathBuf,
+        /// Episodes, on seeds 2,000,000,000 + i (seeds no training episode or training-time
+        /// evaluation uses).
+        #[arg(long, default_value_t = 100)]
+        episodes: usize,
+        /// The environment seeds instead, one episode each (e.g. 5,6,7).
+        #[arg(long, value_delimiter = ',', conflicts_with = "episodes")]
+        seeds: Option<Vec<u64>>,
+        /// Where the per-episode table goes (CSV and Parquet; a `-summary` table beside it).
+        /// Default: RUN_DIR/policy/evaluation.csv.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Work with the environment directly.
     Env {
         #[command(subcommand)]
@@ -309,6 +326,17 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Demos { command } => demos_command(command),
+        Command::Evaluate { run_dir, episodes, seeds, out } => {
+            let seeds = seeds.unwrap_or_else(|| (0..episodes as u64).map(|i| kitchen_sac::evaluate::FRESH_SEEDS + i).collect());
+            anyhow::ensure!(!seeds.is_empty(), "--episodes must be at least 1");
+            let evaluation = kitchen_sac::evaluate::evaluate_run(&run_dir, &seeds)?;
+            print!("{}", kitchen_sac::evaluate::format_evaluation(&evaluation));
+            let out = out.unwrap_or_else(|| run_dir.join(kitchen_sac::policy::FOLDER).join("evaluation.csv"));
+            for file in kitchen_sac::evaluate::write_evaluation(&evaluation, &out)? {
+                println!("wrote {}", file.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Figures { folder, ema_alpha, resamples } => {
             anyhow::ensure!(ema_alpha > 0.0 && ema_alpha <= 1.0, "--ema-alpha {ema_alpha}: expected a value in (0, 1]");
             anyhow::ensure!(resamples > 0, "--resamples must be at least 1");

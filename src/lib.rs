@@ -18,6 +18,7 @@
 //! - [`experiment`]: experiment files (TOML), validated and expanded into a grid of runs;
 //! - [`sweep`]: the grid's runs in parallel, their files, resume and shards;
 //! - [`metrics`]: records as CSV and Parquet tables, and the sweep summary;
+//! - [`evaluate`]: a run's saved policy on fresh seeds, with bootstrap intervals;
 //! - [`figures`]: a sweep's figures and `REPORT.md`;
 //! - [`stats`]: smoothing, bootstrap intervals and the interquartile mean, for figures and reports;
 //! - [`bench`]: throughput measurements.
@@ -30,6 +31,7 @@ pub mod bench;
 pub mod buffer;
 pub mod demos;
 pub mod env;
+pub mod evaluate;
 pub mod experiment;
 pub mod figures;
 pub mod method;

@@ -226,23 +226,51 @@ impl Profile {
     }
 }
 
-/// Runs the deterministic policy for `episodes` episodes on `env`.
+/// One episode of a deterministic policy from `env.reset(Some(seed))`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvaluationEpisode {
+    pub seed: u64,
+    pub episode_return: f64,
+    pub success: bool,
+    pub length: usize,
+}
+
+/// Runs one episode with `act` choosing every action, from the reset with `seed`.
+pub fn evaluation_episode<E: Environment>(
+    act: &mut dyn FnMut(&[f64]) -> candle_core::Result<Vec<f64>>,
+    env: &mut E,
+    seed: u64,
+) -> Result<EvaluationEpisode, RunError> {
+    let (mut obs, _) = env.reset(Some(seed));
+    let (mut episode_return, mut length) = (0.0, 0usize);
+    loop {
+        let step = env.step(&act(&obs)?)?;
+        episode_return += step.reward;
+        length += 1;
+        obs = step.observation;
+        if step.terminated || step.truncated {
+            return Ok(EvaluationEpisode { seed, episode_return, success: env.is_success(&step.info), length });
+        }
+    }
+}
+
+/// Runs the deterministic policy for `episodes` episodes on `env`, on seeds `seed`, `seed + 1`, …:
+/// (mean return, success rate).
 pub fn evaluate<E: Environment>(agent: &Sac, env: &mut E, episodes: usize, seed: u64) -> Result<(f64, f64), RunError> {
     let (mut total_return, mut successes) = (0.0, 0usize);
     for i in 0..episodes {
-        let (mut obs, _) = env.reset(Some(seed.wrapping_add(i as u64)));
-        loop {
-            let step = env.step(&agent.act_deterministic(&obs)?)?;
-            total_return += step.reward;
-            obs = step.observation;
-            if step.terminated || step.truncated {
-                successes += usize::from(env.is_success(&step.info));
-                break;
-            }
-        }
+        let episode = evaluation_episode(&mut |obs| agent.act_deterministic(obs), env, seed.wrapping_add(i as u64))?;
+        total_return += episode.episode_return;
+        successes += usize::from(episode.success);
     }
     let n = episodes.max(1) as f64;
     Ok((total_return / n, successes as f64 / n))
+}
+
+/// The first seed of the evaluations during training of a run with `seed` (episode `i` of an
+/// evaluation resets on this seed + `i`).
+pub fn evaluation_seed(seed: u64) -> u64 {
+    seed.wrapping_add(1_000_003)
 }
 
 /// Trains one agent. `eval_env` is a second environment for evaluations (so they never disturb
@@ -371,7 +399,7 @@ pub fn train_profiled<E: Environment>(
         });
         if config.evaluate_every > 0 && (episode + 1) % config.evaluate_every == 0 {
             let (mean_return, success_rate) =
-                evaluate(&agent, eval_env, config.evaluation_episodes, config.seed.wrapping_add(1_000_003))?;
+                evaluate(&agent, eval_env, config.evaluation_episodes, evaluation_seed(config.seed))?;
             sink.evaluation(&EvaluationRecord {
                 after_episode: episode + 1,
                 env_steps,
