@@ -31,7 +31,8 @@ use plotters::prelude::*;
 
 use crate::env::kitchen::Task;
 use crate::experiment::RunSpec;
-use crate::metrics::read_parquet;
+use crate::metrics::{column, read_parquet, read_table};
+use polars::prelude::DataType;
 use crate::method::Method;
 use crate::stats::{bootstrap_mean_ci, ema, iqm, mean, stratified_bootstrap_iqm_ci};
 use crate::sweep::{Manifest, CONFIG, MANIFEST};
@@ -198,20 +199,23 @@ fn read_runs(folder: &Path, alpha: f64) -> anyhow::Result<(Vec<Run>, Vec<String>
         let most_updates = spec.run.schedule.total_episodes() * spec.env.max_episode_steps * spec.run.sac.updates_per_step;
         let update_stride = most_updates.div_ceil(UPDATE_POINTS).max(1);
         let mut run = Run { spec, manifest, episodes: vec![], updates: vec![], update_stride, missing: vec![] };
-        match read_parquet(&dir.join("episodes.parquet")) {
+        // A run still going has its CSV tables so far; an ended one its Parquet tables.
+        match read_table(dir, "episodes") {
             Ok(frame) => {
-                let episode = frame.column("episode")?.i64()?.into_no_null_iter().map(|v| v as usize);
-                let ret = frame.column("episode_return")?.f64()?.into_no_null_iter();
-                let success = frame.column("success")?.bool()?.iter().map(|v| v.unwrap_or(false));
-                let steps = frame.column("env_steps")?.i64()?.into_no_null_iter().map(|v| v as usize);
+                let (episode, ret) = (column(&frame, "episode", DataType::Int64)?, column(&frame, "episode_return", DataType::Float64)?);
+                let (success, steps) = (column(&frame, "success", DataType::Boolean)?, column(&frame, "env_steps", DataType::Int64)?);
+                let episode = episode.i64()?.into_no_null_iter().map(|v| v as usize);
+                let ret = ret.f64()?.into_no_null_iter();
+                let success = success.bool()?.iter().map(|v| v.unwrap_or(false));
+                let steps = steps.i64()?.into_no_null_iter().map(|v| v as usize);
                 run.episodes = episode.zip(ret).zip(success).zip(steps).map(|(((e, r), s), n)| (e, r, s, n)).collect();
             }
             Err(_) => run.missing.push("episodes.parquet".into()),
         }
-        match read_parquet(&dir.join("updates.parquet")) {
+        match read_table(dir, "updates") {
             Ok(frame) if frame.height() > 0 => {
-                let int = |name: &str| -> anyhow::Result<Vec<usize>> { Ok(frame.column(name)?.i64()?.into_no_null_iter().map(|v| v as usize).collect()) };
-                let float = |name: &str| -> anyhow::Result<Vec<f64>> { Ok(frame.column(name)?.f64()?.into_no_null_iter().collect()) };
+                let int = |name: &str| -> anyhow::Result<Vec<usize>> { Ok(column(&frame, name, DataType::Int64)?.i64()?.into_no_null_iter().map(|v| v as usize).collect()) };
+                let float = |name: &str| -> anyhow::Result<Vec<f64>> { Ok(column(&frame, name, DataType::Float64)?.f64()?.into_no_null_iter().collect()) };
                 let (u, e, c1, c2, a) = (int("update")?, int("episode")?, float("critic_1_loss")?, float("critic_2_loss")?, float("actor_loss")?);
                 let (c1, c2, a) = (ema(&c1, alpha), ema(&c2, alpha), ema(&a, alpha));
                 run.updates = (0..u.len()).step_by(update_stride).map(|i| (u[i], e[i], c1[i], c2[i], a[i])).collect();
@@ -224,13 +228,14 @@ fn read_runs(folder: &Path, alpha: f64) -> anyhow::Result<(Vec<Run>, Vec<String>
                 Err(why) => run.missing.push(format!("updates.parquet ({why})")),
             },
         }
-        if !run.missing.is_empty() {
-            if run.manifest.status == crate::sweep::RunStatus::Running {
-                // Its tables are written when it ends.
+        if run.manifest.status == crate::sweep::RunStatus::Running {
+            if run.episodes.is_empty() {
                 gaps.push(format!("{relative}: still running (started {}), no records yet", run.manifest.started));
             } else {
-                gaps.push(format!("{relative}: missing {}", run.missing.join(", ")));
+                gaps.push(format!("{relative}: still running, {} of {} episodes so far (drawn from its live tables)", run.episodes.len(), run.spec.run.schedule.total_episodes()));
             }
+        } else if !run.missing.is_empty() {
+            gaps.push(format!("{relative}: missing {}", run.missing.join(", ")));
         }
         runs.push(run);
     }
@@ -690,10 +695,11 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
     register_font();
     let (runs, gaps) = read_runs(folder, options.ema_alpha)?;
     let mut warnings = Vec::new();
-    if !folder.join("summary.parquet").exists() {
-        // A sweep writes its summary when it ends; one still running has none yet.
+    let running = runs.iter().filter(|r| r.manifest.status == crate::sweep::RunStatus::Running).count();
+    if !folder.join("summary.parquet").exists() || running > 0 {
+        // A sweep writes its summary when it ends; one still running has none yet, or an old one.
         crate::sweep::write_summary(folder)?;
-        warnings.push(format!("{}: no summary yet (a sweep still running?); made one from the run folders present", folder.display()));
+        warnings.push(format!("{}: {running} run(s) still running; the summary and figures show their records so far", folder.display()));
     }
     let out = folder.join("figures");
     std::fs::create_dir_all(&out)?;
@@ -721,10 +727,16 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
             None => format!("training-{}-{}", task.slug(), method.name()),
         };
         let missing: Vec<String> = runs.iter().filter(|r| r.spec.task == *task && r.spec.method == *method && r.episodes.is_empty()).map(|r| format!("seed {}", r.spec.seed)).collect();
+        let unfinished: Vec<String> = group
+            .iter()
+            .filter(|r| r.manifest.status == crate::sweep::RunStatus::Running)
+            .map(|r| format!("seed {} at {}/{}", r.spec.seed, r.episodes.len(), r.spec.run.schedule.total_episodes()))
+            .collect();
         let title = format!(
-            "{}{task}, {method}{demo_label}{}{}",
+            "{}{task}, {method}{demo_label}{}{}{}",
             paper_figure(*method, *task).map(|n| format!("Paper Figure {n}: ")).unwrap_or_default(),
             backend_label(&backends(group.iter().copied())),
+            if unfinished.is_empty() { String::new() } else { format!(" — STILL RUNNING: {}", unfinished.join(", ")) },
             if missing.is_empty() { String::new() } else { format!(" — missing: {}", missing.join(", ")) }
         );
         render!(files, out, stem, (1400, 1000), |root| draw_training(&root, &title, group, options.ema_alpha));

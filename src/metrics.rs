@@ -1,7 +1,9 @@
 //! Metrics files: a run's records as tables, written as CSV and Parquet through polars, and the
 //! sweep summary (success rate per phase and over the last 100 episodes) computed from them.
 //!
-//! Every file is written to a temporary name and renamed, so a reader never sees half a table.
+//! Every file is written to a temporary name and renamed, so a reader never sees half a table;
+//! the exception is a [`LiveCsv`], a run's CSV table while the run goes on, which grows by whole
+//! rows (a reader drops an unfinished last line: [`read_table`]).
 //!
 //! Not for: running (see `crate::sweep`) or plotting (`crate::figures`).
 
@@ -101,6 +103,90 @@ pub fn write_table(frame: &mut DataFrame, dir: &Path, stem: &str) -> Result<(), 
     .map_err(|e| MetricsError::new(&parquet, e))
 }
 
+/// A CSV table that grows while a run goes on: rows are formatted into a pending chunk and
+/// appended, whole, by [`LiveCsv::flush`]. The same columns and values as the table
+/// [`write_table`] writes at the end (which replaces it), though numbers may be spelled
+/// differently (`1.0` for `1`).
+pub struct LiveCsv {
+    path: PathBuf,
+    file: std::fs::File,
+    columns: &'static [&'static str],
+    pending: String,
+}
+
+impl LiveCsv {
+    /// Creates (or truncates) `path` and writes the header and `records`: a resumed run's file
+    /// cut back to its checkpoint.
+    pub fn create<T: Serialize>(path: &Path, columns: &'static [&'static str], records: &[T]) -> Result<LiveCsv, MetricsError> {
+        let file = std::fs::File::create(path).map_err(|e| MetricsError::new(path, e))?;
+        let mut table = LiveCsv { path: path.to_path_buf(), file, columns, pending: columns.join(",") + "\n" };
+        for record in records {
+            table.push(record);
+        }
+        table.flush()?;
+        Ok(table)
+    }
+
+    /// Adds a row to the pending chunk.
+    pub fn push<T: Serialize>(&mut self, record: &T) {
+        let serde_json::Value::Object(map) = serde_json::to_value(record).expect("records serialise") else {
+            panic!("records serialise to objects");
+        };
+        for (i, column) in self.columns.iter().enumerate() {
+            if i > 0 {
+                self.pending.push(',');
+            }
+            match &map[*column] {
+                serde_json::Value::Null => {}
+                serde_json::Value::String(text) if text.contains([',', '"', '\n']) => {
+                    self.pending.push('"');
+                    self.pending.push_str(&text.replace('"', "\"\""));
+                    self.pending.push('"');
+                }
+                serde_json::Value::String(text) => self.pending.push_str(text),
+                value => self.pending.push_str(&value.to_string()),
+            }
+        }
+        self.pending.push('\n');
+    }
+
+    /// Appends the pending rows in one write.
+    pub fn flush(&mut self) -> Result<(), MetricsError> {
+        if self.pending.is_empty() {
+            return Ok(());
+        }
+        std::io::Write::write_all(&mut self.file, self.pending.as_bytes()).map_err(|e| MetricsError::new(&self.path, e))?;
+        self.pending.clear();
+        Ok(())
+    }
+}
+
+/// Reads a table: `stem.parquet` in `dir` if it exists (a run that ended), else `stem.csv` as
+/// far as its last whole line (a run still writing it).
+pub fn read_table(dir: &Path, stem: &str) -> Result<DataFrame, MetricsError> {
+    let parquet = dir.join(format!("{stem}.parquet"));
+    if parquet.exists() {
+        return read_parquet(&parquet);
+    }
+    let csv = dir.join(format!("{stem}.csv"));
+    let mut bytes = std::fs::read(&csv).map_err(|e| MetricsError::new(&csv, e))?;
+    let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    bytes.truncate(whole);
+    // Every row read for the types: a loss column may hold only whole numbers at first.
+    CsvReadOptions::default()
+        .with_has_header(true)
+        .with_infer_schema_length(None)
+        .into_reader_with_file_handle(std::io::Cursor::new(bytes))
+        .finish()
+        .map_err(|e| MetricsError::new(&csv, e))
+}
+
+/// A column as `dtype` (a table read from CSV types a column by its values: a float column of
+/// whole numbers reads as integers, an empty one as text).
+pub fn column(frame: &DataFrame, name: &str, dtype: DataType) -> PolarsResult<Column> {
+    frame.column(name)?.cast(&dtype)
+}
+
 /// Reads a Parquet table.
 pub fn read_parquet(path: &Path) -> Result<DataFrame, MetricsError> {
     let file = std::fs::File::open(path).map_err(|e| MetricsError::new(path, e))?;
@@ -125,9 +211,9 @@ pub fn summarise_episodes(frame: &DataFrame, phases: usize) -> PolarsResult<RunS
         // A run that failed before its first episode: its empty table has untyped columns.
         return Ok(RunSummary { episodes: 0, phase_success: vec![None; phases], last_100_success: None, env_steps: 0, mean_return: None });
     }
-    let phase: Vec<i64> = frame.column("phase")?.i64()?.into_no_null_iter().collect();
-    let success: Vec<bool> = frame.column("success")?.bool()?.iter().map(|s| s.unwrap_or(false)).collect();
-    let env_steps = match frame.column("env_steps")?.i64()?.into_no_null_iter().last() {
+    let phase: Vec<i64> = column(frame, "phase", DataType::Int64)?.i64()?.into_no_null_iter().collect();
+    let success: Vec<bool> = column(frame, "success", DataType::Boolean)?.bool()?.iter().map(|s| s.unwrap_or(false)).collect();
+    let env_steps = match column(frame, "env_steps", DataType::Int64)?.i64()?.into_no_null_iter().last() {
         Some(steps) => steps as usize,
         None => 0,
     };
@@ -139,7 +225,7 @@ pub fn summarise_episodes(frame: &DataFrame, phases: usize) -> PolarsResult<RunS
         })
         .collect();
     let last = &success[success.len().saturating_sub(100)..];
-    let returns: Vec<f64> = frame.column("episode_return")?.f64()?.into_no_null_iter().collect();
+    let returns: Vec<f64> = column(frame, "episode_return", DataType::Float64)?.f64()?.into_no_null_iter().collect();
     let mean_return = (!returns.is_empty()).then(|| returns.iter().sum::<f64>() / returns.len() as f64);
     Ok(RunSummary { episodes: success.len(), phase_success, last_100_success: rate(last), env_steps, mean_return })
 }
@@ -149,7 +235,7 @@ pub fn last_losses(frame: &DataFrame) -> PolarsResult<Option<(f64, f64)>> {
     if frame.height() == 0 {
         return Ok(None);
     }
-    let last = |name: &str| -> PolarsResult<f64> { Ok(frame.column(name)?.f64()?.get(frame.height() - 1).unwrap_or(f64::NAN)) };
+    let last = |name: &str| -> PolarsResult<f64> { Ok(column(frame, name, DataType::Float64)?.f64()?.get(frame.height() - 1).unwrap_or(f64::NAN)) };
     Ok(Some((last("critic_1_loss")?, last("actor_loss")?)))
 }
 

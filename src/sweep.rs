@@ -36,7 +36,7 @@ use crate::demos::source::{Cache, DemoSource};
 use crate::demos::DemonstrationSet;
 use crate::env::kitchen::{KitchenEnv, KitchenModel, ObservationLayout, Task};
 use crate::experiment::{Experiment, RunSpec};
-use crate::metrics::{self, records_frame, summarise_episodes, write_table};
+use crate::metrics::{self, records_frame, summarise_episodes, write_table, LiveCsv};
 use crate::agent::{Sac, UpdateInfo};
 use crate::policy;
 use crate::run::{train_from, Checkpoint, EpisodeRecord, EvaluationRecord, MemorySink, PolicyPoint, RunOutcome, Sink, TrainState, UpdateRecord};
@@ -286,10 +286,43 @@ pub fn model_hash(dir: &Path) -> String {
 /// Records of a run, kept until it ends, with progress and checkpoints.
 struct RunSink {
     records: MemorySink,
+    /// The CSV tables as the records come (episodes, updates, evaluations); `None` once one
+    /// could not be written (the tables at the end are written from `records` all the same).
+    live: Option<LiveTables>,
     progress: Progress,
     checkpoint_every: usize,
     dir: PathBuf,
     policy: policy::SaveContext,
+}
+
+/// A run's three tables while it runs: episode and evaluation rows appended as they happen,
+/// update rows with the episode they belong to.
+struct LiveTables {
+    episodes: LiveCsv,
+    updates: LiveCsv,
+    evaluations: LiveCsv,
+}
+
+impl LiveTables {
+    /// The tables holding `records` (none, or a checkpoint's): a resumed run's files cut back.
+    fn create(dir: &Path, records: &MemorySink) -> Result<LiveTables, metrics::MetricsError> {
+        Ok(LiveTables {
+            episodes: LiveCsv::create(&dir.join("episodes.csv"), &EPISODE_COLUMNS, &records.episodes)?,
+            updates: LiveCsv::create(&dir.join("updates.csv"), &UPDATE_COLUMNS, &records.updates)?,
+            evaluations: LiveCsv::create(&dir.join("evaluations.csv"), &EVALUATION_COLUMNS, &records.evaluations)?,
+        })
+    }
+}
+
+impl RunSink {
+    fn live(&mut self, write: impl FnOnce(&mut LiveTables) -> Result<(), metrics::MetricsError>) {
+        if let Some(live) = &mut self.live {
+            if let Err(e) = write(live) {
+                eprintln!("{}: the live tables stop here ({e}); the run goes on and writes its tables when it ends", self.progress.label);
+                self.live = None;
+            }
+        }
+    }
 }
 
 /// The records of a checkpoint, read back (update records as plain tuples: the binary format
@@ -337,12 +370,27 @@ impl Sink for RunSink {
     fn episode(&mut self, record: &EpisodeRecord) {
         self.progress.episode(record);
         self.records.episode(record);
+        // The episode's updates first: a reader never sees an episode without its updates.
+        self.live(|live| {
+            live.updates.flush()?;
+            live.episodes.push(record);
+            live.episodes.flush()
+        });
     }
     fn update(&mut self, record: &UpdateRecord) {
         self.records.update(record);
+        self.live(|live| {
+            live.updates.push(record);
+            Ok(())
+        });
     }
     fn evaluation(&mut self, record: &EvaluationRecord) {
+        self.progress.evaluation(record);
         self.records.evaluation(record);
+        self.live(|live| {
+            live.evaluations.push(record);
+            live.evaluations.flush()
+        });
     }
     fn finished(&mut self, outcome: &RunOutcome) {
         self.records.finished(outcome);
@@ -368,23 +416,103 @@ impl Sink for RunSink {
     }
 }
 
-/// A run's progress: a bar on a terminal, a line per tenth of the run otherwise.
+/// A run's progress: a bar on a terminal, a line per tenth of the run otherwise, each saying
+/// how learning goes (phase, recent successes, the last evaluation) and how fast.
 struct Progress {
     bar: ProgressBar,
     overall: ProgressBar,
     label: String,
     total: usize,
+    phases: usize,
     plain: bool,
+    /// Successes of the last [`RECENT`] episodes.
+    recent: std::collections::VecDeque<bool>,
+    last_evaluation: Option<f64>,
+    phase: usize,
+    /// Where this session of the run started: the rates and the ETA count from there.
+    started: Instant,
+    first_episode: usize,
+    first_env_steps: usize,
+    next_episode: usize,
+    env_steps: usize,
+    /// Env steps of every run of the sweep in this session, for the machine's rate.
+    machine: Arc<MachineRate>,
+}
+
+/// Episodes of the moving success rate.
+const RECENT: usize = 20;
+
+/// The sweep's env steps since it started, over all runs.
+struct MachineRate {
+    started: Instant,
+    env_steps: AtomicUsize,
+}
+
+impl MachineRate {
+    fn message(&self) -> String {
+        let rate = self.env_steps.load(Ordering::Relaxed) as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
+        format!("{rate:.0} env steps/s (machine)")
+    }
+}
+
+fn duration(seconds: f64) -> String {
+    let s = seconds.max(0.0).round() as u64;
+    match s {
+        0..60 => format!("{s}s"),
+        60..3600 => format!("{}m{:02}s", s / 60, s % 60),
+        _ => format!("{}h{:02}m", s / 3600, s % 3600 / 60),
+    }
 }
 
 impl Progress {
+    /// Picks up where a resumed run's records end.
+    fn resume(&mut self, records: &MemorySink) {
+        self.bar.set_position(records.episodes.len() as u64);
+        self.overall.inc(records.episodes.len() as u64);
+        for record in records.episodes.iter().rev().take(RECENT).rev() {
+            self.recent.push_back(record.success);
+        }
+        if let Some(last) = records.episodes.last() {
+            (self.phase, self.first_episode, self.first_env_steps, self.env_steps) = (last.phase, last.episode + 1, last.env_steps, last.env_steps);
+            self.next_episode = self.first_episode;
+        }
+        self.last_evaluation = records.evaluations.last().map(|e| e.success_rate);
+        self.bar.set_message(self.message());
+    }
+
+    fn message(&self) -> String {
+        let seconds = self.started.elapsed().as_secs_f64().max(1e-9);
+        let done_here = self.next_episode - self.first_episode;
+        let rate = (self.env_steps - self.first_env_steps) as f64 / seconds;
+        let left = self.total.saturating_sub(self.next_episode);
+        let eta = if done_here > 0 { duration(seconds / done_here as f64 * left as f64) } else { "?".into() };
+        let success = if self.recent.is_empty() { "-".into() } else { format!("{:.2}", self.recent.iter().filter(|&&s| s).count() as f64 / self.recent.len() as f64) };
+        let evaluation = self.last_evaluation.map_or("-".into(), |e| format!("{e:.2}"));
+        format!("phase {}/{}, success {success} (last {RECENT}), eval {evaluation}, {rate:.0} env steps/s, ETA {eta}", self.phase + 1, self.phases)
+    }
+
     fn episode(&mut self, record: &EpisodeRecord) {
         self.bar.set_position(record.episode as u64 + 1);
         self.overall.inc(1);
+        if self.recent.len() == RECENT {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(record.success);
+        self.phase = record.phase;
+        self.next_episode = record.episode + 1;
+        self.machine.env_steps.fetch_add(record.env_steps - self.env_steps, Ordering::Relaxed);
+        self.env_steps = record.env_steps;
+        self.bar.set_message(self.message());
+        self.overall.set_message(self.machine.message());
         let done = record.episode + 1;
         if self.plain && (done * 10 / self.total.max(1) != record.episode * 10 / self.total.max(1) || done == self.total) {
-            eprintln!("{}: episode {done}/{}, {} env steps, return {:.2}", self.label, self.total, record.env_steps, record.episode_return);
+            eprintln!("{}: episode {done}/{}, {} env steps, return {:.2}; {}", self.label, self.total, record.env_steps, record.episode_return, self.message());
         }
+    }
+
+    fn evaluation(&mut self, record: &EvaluationRecord) {
+        self.last_evaluation = Some(record.success_rate);
+        self.bar.set_message(self.message());
     }
 }
 
@@ -427,7 +555,8 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
     let bars = MultiProgress::with_draw_target(if options.progress_bars { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() });
     let total_episodes: usize = todo.iter().map(|s| s.run.schedule.total_episodes()).sum();
     let overall = bars.add(ProgressBar::new(total_episodes as u64));
-    overall.set_style(ProgressStyle::with_template("sweep {bar:30} {pos}/{len} episodes, {elapsed} elapsed, ETA {eta}").expect("template"));
+    overall.set_style(ProgressStyle::with_template("sweep {bar:30} {pos}/{len} episodes, {elapsed} elapsed, ETA {eta}, {msg}").expect("template"));
+    let machine = Arc::new(MachineRate { started: Instant::now(), env_steps: AtomicUsize::new(0) });
     let failed = Mutex::new(Vec::new());
     let env_steps = Mutex::new(0usize);
     let (next_run, ended_runs) = (AtomicUsize::new(0), AtomicUsize::new(0));
@@ -440,9 +569,25 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
         let dir = folder.join(spec.relative_dir());
         let demos = spec.demos.as_ref().and_then(|source| sets.iter().find(|(t, s, _)| *t == spec.task && s == source).map(|(_, _, set)| set.clone()));
         let bar = bars.add(ProgressBar::new(spec.run.schedule.total_episodes() as u64));
-        bar.set_style(ProgressStyle::with_template("{prefix:40} {bar:30} {pos}/{len} episodes {elapsed}").expect("template"));
+        bar.set_style(ProgressStyle::with_template("{prefix:40} {bar:30} {pos}/{len} episodes {elapsed} {msg}").expect("template"));
         bar.set_prefix(spec.label());
-        let progress = Progress { bar: bar.clone(), overall: overall.clone(), label: spec.label(), total: spec.run.schedule.total_episodes(), plain: !options.progress_bars };
+        let progress = Progress {
+            bar: bar.clone(),
+            overall: overall.clone(),
+            label: spec.label(),
+            total: spec.run.schedule.total_episodes(),
+            phases: spec.run.schedule.phases.len(),
+            plain: !options.progress_bars,
+            recent: Default::default(),
+            last_evaluation: None,
+            phase: 0,
+            started: Instant::now(),
+            first_episode: 0,
+            first_env_steps: 0,
+            next_episode: 0,
+            env_steps: 0,
+            machine: machine.clone(),
+        };
         let context = RunContext { resume: !options.fresh, sweep: &experiment.name, model: model_for(spec.env.gravity), model_hash: &model_hash, threads };
         // The run's matrix multiplies and twin critics split across its own pool.
         match pool.install(|| run_one(spec, &dir, demos.as_deref(), &context, progress)) {
@@ -555,6 +700,7 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
     let observation_parts = KitchenEnv::with_model(context.model.clone(), spec.env.clone())?.observation_parts();
     let mut sink = RunSink {
         records: MemorySink::default(),
+        live: None,
         progress,
         checkpoint_every: spec.checkpoint_every,
         dir: dir.to_path_buf(),
@@ -569,17 +715,22 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
     };
     let state = resume.map(|(state, records)| {
         eprintln!("{}: resuming from its checkpoint after episode {}", spec.label(), state.next_episode);
-        sink.progress.bar.set_position(records.episodes.len() as u64);
-        sink.progress.overall.inc(records.episodes.len() as u64);
         sink.records = records.into_sink();
+        sink.progress.resume(&sink.records);
         state
     });
+    match LiveTables::create(dir, &sink.records) {
+        Ok(live) => sink.live = Some(live),
+        Err(e) => eprintln!("{}: no live tables ({e}); the run writes its tables when it ends", spec.label()),
+    }
     let result = (|| -> anyhow::Result<RunOutcome> {
         let mut env = KitchenEnv::with_model(context.model.clone(), spec.env.clone())?;
         let mut eval_env = KitchenEnv::with_model(context.model.clone(), spec.env.clone())?;
         let transitions: Vec<_> = demos.map(|set| set.transitions(spec.env.observation).collect()).unwrap_or_default();
         Ok(train_from(&mut env, &mut eval_env, &transitions, &spec.run, &mut sink, state)?)
     })();
+    // The whole tables replace the live ones.
+    sink.live = None;
     write_records(dir, &sink.records)?;
     let records = &sink.records;
     manifest.episodes = records.episodes.len();
@@ -604,9 +755,9 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
     Ok(manifest)
 }
 
-const EPISODE_COLUMNS: [&str; 9] = ["episode", "episode_return", "success", "length", "phase", "expert_ratio", "env_steps", "updates", "wall_seconds"];
-const UPDATE_COLUMNS: [&str; 9] = ["update", "episode", "env_steps", "critic_1_loss", "critic_2_loss", "actor_loss", "alpha", "entropy", "mean_q"];
-const EVALUATION_COLUMNS: [&str; 5] = ["after_episode", "env_steps", "episodes", "mean_return", "success_rate"];
+static EPISODE_COLUMNS: [&str; 9] = ["episode", "episode_return", "success", "length", "phase", "expert_ratio", "env_steps", "updates", "wall_seconds"];
+static UPDATE_COLUMNS: [&str; 9] = ["update", "episode", "env_steps", "critic_1_loss", "critic_2_loss", "actor_loss", "alpha", "entropy", "mean_q"];
+static EVALUATION_COLUMNS: [&str; 5] = ["after_episode", "env_steps", "episodes", "mean_return", "success_rate"];
 
 fn write_records(dir: &Path, sink: &MemorySink) -> anyhow::Result<()> {
     write_table(&mut records_frame(&sink.episodes, &EPISODE_COLUMNS)?, dir, "episodes")?;
@@ -642,15 +793,16 @@ pub fn write_summary(folder: &Path) -> anyhow::Result<Vec<SummaryRow>> {
         let dir = manifest_path.parent().expect("a file in a folder");
         let Some(manifest) = read_manifest(dir) else { continue };
         let spec: RunSpec = serde_json::from_str(&std::fs::read_to_string(dir.join(CONFIG))?).map_err(|e| anyhow::anyhow!("{}: {e}", dir.join(CONFIG).display()))?;
-        let episodes_file = dir.join("episodes.parquet");
-        let summary = if episodes_file.exists() {
-            Some(summarise_episodes(&metrics::read_parquet(&episodes_file)?, spec.run.schedule.phases.len())?)
-        } else {
-            None
+        // A run still going: its live CSV tables so far.
+        let summary = match metrics::read_table(dir, "episodes") {
+            Ok(frame) => Some(summarise_episodes(&frame, spec.run.schedule.phases.len())?),
+            Err(_) => None,
         };
         let phase = |p: usize| summary.as_ref().and_then(|s| s.phase_success.get(p).copied().flatten());
-        let updates_file = dir.join("updates.parquet");
-        let last_losses = if updates_file.exists() { metrics::last_losses(&metrics::read_parquet(&updates_file)?)? } else { None };
+        let last_losses = match metrics::read_table(dir, "updates") {
+            Ok(frame) => metrics::last_losses(&frame)?,
+            Err(_) => None,
+        };
         rows.push(SummaryRow {
             task: manifest.task.name().to_string(),
             method: manifest.method.clone(),

@@ -117,6 +117,7 @@ fn figures_of_a_sweep() {
     assert!(run.join("updates-smoothed.parquet").is_file() && run.join("updates-smoothed.csv").is_file());
     let before = std::fs::read(folder.join("figures/figure-5-microwave-three-phase.svg")).unwrap();
     std::fs::remove_file(run.join("updates.parquet")).unwrap();
+    std::fs::remove_file(run.join("updates.csv")).unwrap();
     let out = figures(&folder);
     assert!(out.status.success() && !String::from_utf8_lossy(&out.stderr).contains("gap:"), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(std::fs::read(folder.join("figures/figure-5-microwave-three-phase.svg")).unwrap(), before, "same figure from the smoothed updates");
@@ -126,8 +127,31 @@ fn figures_of_a_sweep() {
     let out = figures(&folder);
     assert!(out.status.success());
 
+    // A run still going: drawn from its live CSV tables (an unfinished last line dropped) and
+    // marked as running on its figure and in the report.
+    let running = folder.join("microwave/three-phase/seed-1");
+    for table in ["episodes", "updates", "evaluations"] {
+        std::fs::remove_file(running.join(format!("{table}.parquet"))).unwrap();
+    }
+    let episodes = std::fs::read_to_string(running.join("episodes.csv")).unwrap();
+    let first_two: Vec<&str> = episodes.lines().take(3).collect();
+    std::fs::write(running.join("episodes.csv"), format!("{}\n3,0.0,fal", first_two.join("\n"))).unwrap();
+    let manifest_path = running.join("manifest.json");
+    let manifest = std::fs::read_to_string(&manifest_path).unwrap();
+    std::fs::write(&manifest_path, manifest.replace("\"status\": \"done\"", "\"status\": \"running\"")).unwrap();
+    let out = figures(&folder);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("gap: microwave/three-phase/seed-1: still running, 2 of 3 episodes so far"), "{stderr}");
+    let svg = std::fs::read_to_string(folder.join("figures/figure-5-microwave-three-phase.svg")).unwrap();
+    assert!(svg.contains("STILL RUNNING: seed 1 at 2/3"), "the figure marks the unfinished run");
+    let summary = std::fs::read_to_string(folder.join("summary.csv")).unwrap();
+    assert!(summary.lines().any(|l| l.starts_with("microwave,three-phase,1,running,2,")), "{summary}");
+    std::fs::write(&manifest_path, manifest).unwrap();
+
     // A run with a missing file is a marked gap, not a silent hole.
     std::fs::remove_file(folder.join("slide-cabinet/sac/seed-2/episodes.parquet")).unwrap();
+    std::fs::remove_file(folder.join("slide-cabinet/sac/seed-2/episodes.csv")).unwrap();
     let out = figures(&folder);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stderr).contains("gap: slide-cabinet/sac/seed-2: missing episodes.parquet"));

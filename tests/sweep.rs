@@ -225,23 +225,42 @@ fn a_run_killed_mid_way_continues_from_its_checkpoint() {
     let dir = scratch("long-killed");
     let mut child = sweep_command(&dir, LONG_RUN, &["--out", dir.join("results").to_str().unwrap()]).stderr(Stdio::null()).spawn().unwrap();
     let started = Instant::now();
-    // Kill once a checkpoint has been written (and a little later), before the run ends.
-    loop {
+    // The live episode table's whole rows (a reader drops an unfinished last line).
+    let live_rows = |root: &Path| -> Vec<String> {
+        let text = std::fs::read_to_string(run_dir(root).join("episodes.csv")).unwrap_or_default();
+        let whole = text.rfind('\n').map_or("", |i| &text[..i]);
+        whole.lines().skip(1).map(String::from).collect()
+    };
+    // Kill between two checkpoints (they come every 2 episodes): after a checkpoint, with an
+    // odd number of episodes in the live table, before the run ends.
+    let seen = loop {
         let checkpointed = std::fs::metadata(run_dir(&dir).join("checkpoint.bin")).is_ok();
-        if checkpointed && started.elapsed() > Duration::from_millis(200) {
-            break;
+        let rows = live_rows(&dir);
+        if checkpointed && rows.len() % 2 == 1 && rows.len() >= 3 {
+            break rows;
         }
         assert!(started.elapsed() < Duration::from_secs(120), "no checkpoint in time");
-        std::thread::sleep(Duration::from_millis(10));
-    }
+        std::thread::sleep(Duration::from_millis(2));
+    };
     child.kill().unwrap();
     child.wait().unwrap();
     let manifest = std::fs::read_to_string(run_dir(&dir).join("manifest.json")).unwrap();
     assert!(manifest.contains("\"running\""), "killed before the run ended: {manifest}");
+    // The live rows are the finished run's first rows (the same episode numbers and successes).
+    let finished = records(&reference.join("results/long"));
+    let reference_episodes = &finished.iter().find(|(path, _)| path.ends_with("episodes.csv")).unwrap().1;
+    for (i, row) in seen.iter().enumerate() {
+        let live: Vec<&str> = row.split(',').collect();
+        let whole: Vec<&str> = reference_episodes.lines().nth(i + 1).unwrap().split(',').collect();
+        assert_eq!((live[0], live[2]), (whole[0], whole[2]), "episode {i}: {row}");
+        assert_eq!(live[1].parse::<f64>().unwrap(), whole[1].parse::<f64>().unwrap(), "episode {i}'s return");
+    }
+    assert!(live_rows(&dir).len() < 14, "the live table stops where the run was killed");
 
     let log = run_ok(sweep_command(&dir, LONG_RUN, &["--out", dir.join("results").to_str().unwrap()]));
     assert!(log.contains("resuming from its checkpoint after episode"), "{log}");
-    assert_eq!(records(&dir.join("results/long")), records(&reference.join("results/long")));
+    assert!(log.contains("phase 3/3, success") && log.contains("env steps/s, ETA"), "the progress line says how learning goes: {log}");
+    assert_eq!(records(&dir.join("results/long")), finished);
 }
 
 #[test]
