@@ -40,6 +40,11 @@ enum Command {
         /// Print the grid, the demonstration sets and an estimate of the work; run nothing.
         #[arg(long)]
         dry_run: bool,
+        /// Override a value of the experiment file: a TOML value on a key path, e.g.
+        /// `--set sac.hidden=[256,256] --set seeds=[0,1,2]` (repeatable; recorded in each
+        /// run's config.json).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
         /// Folder that holds sweep folders.
         #[arg(long, default_value = "results")]
         out: PathBuf,
@@ -70,6 +75,9 @@ enum Command {
         /// Run it again from the start even if it ended or has a checkpoint.
         #[arg(long)]
         fresh: bool,
+        /// Override a value of the experiment file, as `sweep --set`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
     },
     /// Evaluate a run's saved policy (deterministic actions) on fresh seeds: success rate and
     /// mean return with 95 % bootstrap intervals, printed and written as tables.
@@ -353,8 +361,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Sweep { config, jobs, shard, resume: _, fresh, dry_run, out } => {
-            let experiment = kitchen_sac::experiment::Experiment::load(&config)?;
+        Command::Sweep { config, jobs, shard, resume: _, fresh, dry_run, set, out } => {
+            let experiment = kitchen_sac::experiment::Experiment::load_with(&config, &set)?;
             let mut options = kitchen_sac::sweep::SweepOptions::new(out);
             if let Some(jobs) = jobs {
                 anyhow::ensure!(jobs > 0, "--jobs must be at least 1");
@@ -368,8 +376,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             sweep_and_report(&experiment, &options)
         }
-        Command::Run { config, task, method, seed, out, fresh } => {
-            let mut experiment = kitchen_sac::experiment::Experiment::load(&config)?;
+        Command::Run { config, task, method, seed, out, fresh, set } => {
+            let mut experiment = kitchen_sac::experiment::Experiment::load_with(&config, &set)?;
             let before = experiment.runs.len();
             experiment.runs.retain(|r| r.task == task && r.method == method && r.seed == seed);
             anyhow::ensure!(

@@ -118,15 +118,41 @@ pub struct Experiment {
 
 impl Experiment {
     pub fn load(file: &Path) -> Result<Experiment, ExperimentError> {
+        Experiment::load_with(file, &[])
+    }
+
+    /// Loads `file` with `overrides` applied (`--set key.path=value`, a TOML value on a key
+    /// path, in order), validated as the file is: an error on an overridden key says so.
+    pub fn load_with(file: &Path, overrides: &[String]) -> Result<Experiment, ExperimentError> {
         let text = std::fs::read_to_string(file).map_err(|e| ExperimentError { file: file.into(), key: "(file)".into(), message: e.to_string() })?;
-        Experiment::parse(&text, file)
+        Experiment::parse_with(&text, file, overrides)
     }
 
     /// Parses and validates `text` (the content of `file`, which names errors).
     pub fn parse(text: &str, file: &Path) -> Result<Experiment, ExperimentError> {
+        Experiment::parse_with(text, file, &[])
+    }
+
+    fn parse_with(text: &str, file: &Path, overrides: &[String]) -> Result<Experiment, ExperimentError> {
         let fail = |key: &str, message: String| ExperimentError { file: file.to_path_buf(), key: key.to_string(), message };
-        let deserializer = toml::Deserializer::parse(text).map_err(|e| fail("(syntax)", e.message().to_string()))?;
-        let raw: ExperimentFile = serde_path_to_error::deserialize(deserializer).map_err(|e| fail(&path_of(e.path()), e.inner().message().to_string()))?;
+        let mut table: toml::Table = toml::from_str(text).map_err(|e: toml::de::Error| fail("(syntax)", e.message().to_string()))?;
+        let mut set_keys = Vec::new();
+        for item in overrides {
+            let key = apply_override(&mut table, item).map_err(|message| fail(&format!("--set {item}"), message))?;
+            set_keys.push((key, item.clone()));
+        }
+        Experiment::from_table(table, file).map_err(|mut e| {
+            // The innermost override that covers the failing key, if any.
+            if let Some((_, item)) = set_keys.iter().rev().find(|(key, _)| e.key == *key || e.key.starts_with(&format!("{key}.")) || e.key.starts_with(&format!("{key}["))) {
+                e.message = format!("{} (from --set {item})", e.message);
+            }
+            e
+        })
+    }
+
+    fn from_table(table: toml::Table, file: &Path) -> Result<Experiment, ExperimentError> {
+        let fail = |key: &str, message: String| ExperimentError { file: file.to_path_buf(), key: key.to_string(), message };
+        let raw: ExperimentFile = serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| fail(&path_of(e.path()), e.inner().to_string()))?;
         if raw.tasks.is_empty() {
             return Err(fail("tasks", "empty: expected at least one task".into()));
         }
@@ -237,6 +263,32 @@ impl Experiment {
     }
 }
 
+/// Applies one `key.path=value` to `table`: the value is read as TOML (`[256, 256]`, `0.5`,
+/// `"bf16"`), or as a string if it is not TOML (`bf16`); missing tables on the path are made.
+/// Returns the key path.
+fn apply_override(table: &mut toml::Table, item: &str) -> Result<String, String> {
+    let (key, value) = item.split_once('=').ok_or_else(|| "expected key.path=value (e.g. sac.hidden=[256,256])".to_string())?;
+    let key = key.trim();
+    let parts: Vec<&str> = key.split('.').map(str::trim).collect();
+    if parts.iter().any(|p| p.is_empty()) {
+        return Err(format!("`{key}`: expected a key path such as sac.hidden or methods.three-phase.phases"));
+    }
+    let value = value.trim();
+    let value = match toml::from_str::<toml::Table>(&format!("value = {value}")) {
+        Ok(mut wrapped) => wrapped.remove("value").expect("the key just written"),
+        Err(_) if !value.is_empty() && !value.contains(['[', ']', '{', '}', '"', '\'', '=']) => toml::Value::String(value.to_string()),
+        Err(e) => return Err(format!("`{value}` is not a TOML value: {}", e.message())),
+    };
+    let (last, path) = parts.split_last().expect("at least one part");
+    let mut here = table;
+    for (i, part) in path.iter().enumerate() {
+        let entry = here.entry(part.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        here = entry.as_table_mut().ok_or_else(|| format!("`{}` is not a table, so it has no key `{}`", parts[..=i].join("."), parts[i + 1]))?;
+    }
+    here.insert(last.to_string(), value);
+    Ok(key.to_string())
+}
+
 fn dedup_len<T: Ord + Clone>(values: &[T]) -> usize {
     let mut v = values.to_vec();
     v.sort();
@@ -345,6 +397,34 @@ mod tests {
         let err = error_of(&GOOD.replace("[methods.sac]", "[methods.sac]\nseeds = [3, 3]"));
         assert_eq!(err.key, "methods.sac.seeds", "{err}");
         assert!(err.message.contains("twice"), "{err}");
+    }
+
+    #[test]
+    fn overrides_set_values_on_key_paths_and_are_validated_as_the_file() {
+        let with = |sets: &[&str]| Experiment::parse_with(GOOD, Path::new("experiments/test.toml"), &sets.iter().map(|s| s.to_string()).collect::<Vec<_>>());
+        let e = with(&["sac.hidden=[256, 256]", "seeds=[5]", "sac.precision=bf16", "run.evaluate_every=7", "methods.sac.seeds=[9]"]).unwrap();
+        assert!(e.runs.iter().all(|r| r.run.sac.hidden == [256, 256] && r.run.evaluate_every == 7));
+        assert_eq!(e.runs[0].run.sac.precision, crate::agent::Precision::Bf16, "a bare word is a string");
+        let seeds: Vec<(Method, u64)> = e.runs.iter().map(|r| (r.method, r.seed)).collect();
+        assert_eq!(seeds, [(Method::Sac, 9), (Method::ThreePhase, 5), (Method::Sac, 9), (Method::ThreePhase, 5)]);
+        // The later of two overrides of one key wins.
+        assert_eq!(with(&["sac.batch_size=16", "sac.batch_size=32"]).unwrap().runs[0].run.sac.batch_size, 32);
+
+        let err = with(&["sac.hiden=[1]"]).unwrap_err();
+        assert_eq!(err.key, "sac.hiden");
+        assert!(err.message.contains("unknown") && err.message.contains("(from --set sac.hiden=[1])"), "{err}");
+        let err = with(&["methods.three-phase.phases[0]=1"]).unwrap_err();
+        assert!(err.key.starts_with("methods.three-phase"), "{err}");
+        let err = with(&["sac.batch_size=-3"]).unwrap_err();
+        assert_eq!(err.key, "sac.batch_size", "{err}");
+        assert!(err.message.contains("from --set sac.batch_size=-3"), "{err}");
+        let err = with(&["sac.hidden"]).unwrap_err();
+        assert_eq!(err.key, "--set sac.hidden");
+        assert!(err.message.contains("key.path=value"), "{err}");
+        let err = with(&["sac.hidden.x=1"]).unwrap_err();
+        assert!(err.message.contains("`sac.hidden` is not a table"), "{err}");
+        let err = with(&["sac.hidden=[1,"]).unwrap_err();
+        assert!(err.message.contains("not a TOML value"), "{err}");
     }
 
     fn error_of(text: &str) -> ExperimentError {

@@ -522,6 +522,9 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
     let folder = options.out.join(&experiment.name);
     std::fs::create_dir_all(&folder).map_err(|e| anyhow::anyhow!("{}: {e}", folder.display()))?;
     let runs = selected_runs(experiment, options);
+    if !options.fresh {
+        refuse_changed_configurations(&folder, &runs)?;
+    }
     let (todo, skipped): (Vec<&RunSpec>, Vec<&RunSpec>) = runs.into_iter().partition(|spec| {
         options.fresh || read_manifest(&folder.join(spec.relative_dir())).is_none_or(|m| m.status == RunStatus::Running)
     });
@@ -630,6 +633,56 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
         env_steps: env_steps.into_inner().expect("not poisoned"),
         wall_seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+/// A sweep folder resumes only the configuration it started with: any run folder whose
+/// `config.json` differs from the run the experiment now describes stops the sweep before it
+/// starts, naming the keys that differ (`--fresh` reruns them under the new one).
+fn refuse_changed_configurations(folder: &Path, runs: &[&RunSpec]) -> anyhow::Result<()> {
+    let mut changed = Vec::new();
+    for spec in runs {
+        let path = folder.join(spec.relative_dir()).join(CONFIG);
+        let Ok(text) = std::fs::read_to_string(&path) else { continue };
+        // Read through RunSpec, so keys added since the folder was written take their defaults.
+        let saved = serde_json::from_str::<RunSpec>(&text).map(|s| serde_json::to_value(s).expect("serialises")).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let now = serde_json::to_value(spec).expect("serialises");
+        let keys = differing_keys(&saved, &now, "");
+        if !keys.is_empty() {
+            let shown: Vec<String> = keys.iter().take(6).cloned().collect();
+            changed.push(format!("  {}: {}{}", spec.label(), shown.join("; "), if keys.len() > 6 { format!("; and {} more", keys.len() - 6) } else { String::new() }));
+        }
+    }
+    anyhow::ensure!(
+        changed.is_empty(),
+        "{}: {} run folder(s) were started under another configuration than the experiment's now (saved → now):\n{}\n\
+         Resuming would mix two configurations in one run. Restore the experiment file (and its --set overrides), use another --out \
+         or sweep name, or rerun these runs from the start with --fresh.",
+        folder.display(),
+        changed.len(),
+        changed.join("\n")
+    );
+    Ok(())
+}
+
+/// The key paths where two JSON values differ, with both values.
+fn differing_keys(saved: &serde_json::Value, now: &serde_json::Value, path: &str) -> Vec<String> {
+    use serde_json::Value;
+    match (saved, now) {
+        (Value::Object(a), Value::Object(b)) => {
+            let keys: BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+            keys.into_iter()
+                .flat_map(|k| {
+                    let sub = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+                    differing_keys(a.get(k).unwrap_or(&Value::Null), b.get(k).unwrap_or(&Value::Null), &sub)
+                })
+                .collect()
+        }
+        (Value::Array(a), Value::Array(b)) if a.len() == b.len() => {
+            a.iter().zip(b).enumerate().flat_map(|(i, (x, y))| differing_keys(x, y, &format!("{path}[{i}]"))).collect()
+        }
+        _ if saved == now => vec![],
+        _ => vec![format!("{path}: {saved} → {now}")],
+    }
 }
 
 struct RunContext<'a> {

@@ -289,3 +289,30 @@ fn run_runs_one_run_of_the_grid() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("has no run microwave / sac-demos / seed 0"), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+#[test]
+fn overrides_are_recorded_and_a_folder_refuses_another_configuration() {
+    let dir = scratch("overrides");
+    let out = dir.join("results");
+    let single = ["--out", out.to_str().unwrap(), "--set", "tasks=[\"microwave\"]", "--set", "seeds=[0]", "--set", "methods.sac.phases=[{ episodes = 1, expert_ratio = 0.0 }]"];
+    let with_hidden: Vec<&str> = single.iter().copied().chain(["--set", "sac.hidden=[4, 4]"]).collect();
+    run_ok(sweep_command(&dir, TINY, &with_hidden));
+    let config = std::fs::read_to_string(out.join("tiny/microwave/sac/seed-0/config.json")).unwrap();
+    let config: serde_json::Value = serde_json::from_str(&config).unwrap();
+    assert_eq!(config["run"]["sac"]["hidden"], serde_json::json!([4, 4]), "the override is in config.json");
+    assert_eq!(config["run"]["schedule"][0]["episodes"], 1);
+
+    // The same folder under the file's own hidden sizes: refused before anything runs.
+    let before = records(&out.join("tiny"));
+    let refused = sweep_command(&dir, TINY, &single).output().unwrap();
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success(), "{stderr}");
+    assert!(stderr.contains("microwave / sac / seed 0: run.sac.hidden[0]: 4 → 8; run.sac.hidden[1]: 4 → 8"), "{stderr}");
+    assert!(stderr.contains("--fresh"), "{stderr}");
+    assert_eq!(records(&out.join("tiny")), before, "nothing was touched");
+
+    // A bad override is named like a bad key in the file.
+    let bad = sweep_command(&dir, TINY, &["--out", out.to_str().unwrap(), "--set", "sac.hiden=[4]"]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && stderr.contains("`sac.hiden`: unknown") && stderr.contains("(from --set sac.hiden=[4])"), "{stderr}");
+}
