@@ -43,6 +43,7 @@ fn main() {
     regenerate_bindings();
 
     build_onednn_shim();
+    build_render_shim();
 
     embed_git_commit();
 }
@@ -63,6 +64,23 @@ fn build_onednn_shim() {
     build.compile("kitchen_sac_onednn_shim");
     println!("cargo:rustc-link-lib=dylib=dnnl");
     println!("cargo:rustc-link-lib=dylib=gomp");
+}
+
+/// MuJoCo's offscreen renderer on EGL (`src/sim/render_shim.c`), compiled against the headers
+/// of the backend being built (the renderer's structs differ between releases) and EGL's
+/// (Debian's libegl-dev).
+fn build_render_shim() {
+    println!("cargo:rerun-if-changed=src/sim/render_shim.c");
+    if !std::path::Path::new("/usr/include/EGL/egl.h").exists() {
+        panic!("EGL's headers are missing (/usr/include/EGL/egl.h): run scripts/setup.sh, which installs Debian's libegl-dev");
+    }
+    let include = match std::env::var("MUJOCO_INCLUDE_DIR") {
+        Ok(dir) => PathBuf::from(dir),
+        Err(_) if cfg!(feature = "mujoco-3") => mujoco_3_dir().join("include"),
+        Err(_) => PathBuf::from("/usr/include"),
+    };
+    cc::Build::new().file("src/sim/render_shim.c").include(&include).opt_level(2).compile("kitchen_sac_render_shim");
+    println!("cargo:rustc-link-lib=dylib=EGL");
 }
 
 /// The folder `scripts/setup.sh --mujoco 3.3.7` unpacks MuJoCo 3.3.7 into.

@@ -4,7 +4,9 @@
 #   scripts/setup.sh --mujoco 3.3.7     also step 3: what `--features mujoco-3` needs
 #  1. System packages: libmujoco-dev (MuJoCo 2.2.2, headers and library), libdnnl-dev
 #     (oneDNN 2.6: the networks' matrix products), libhdf5-dev and pkg-config (Minari / D4RL
-#     demonstration files), a C toolchain, Python's pip (to fetch the model files from PyPI).
+#     demonstration files), libegl-dev, libegl-mesa0 and libgl1-mesa-dri (headless rendering:
+#     EGL, with Mesa's software OpenGL where there is no GPU), a C toolchain, Python's pip (to
+#     fetch the model files from PyPI).
 #  2. The kitchen model: the kitchen_franka folder of the gymnasium-robotics 1.4.2 wheel,
 #     checked against its sha256, extracted with its layout unchanged to assets/kitchen_franka
 #     (git-ignored; KITCHEN_SAC_MODEL_DIR overrides where the program looks).
@@ -45,7 +47,7 @@ run_as_root() {
 
 # --- 1. system packages -------------------------------------------------------------------
 missing=()
-for package in libmujoco-dev libhdf5-dev libdnnl-dev pkg-config; do
+for package in libmujoco-dev libhdf5-dev libdnnl-dev pkg-config libegl-dev libegl-mesa0 libgl1-mesa-dri; do
   dpkg-query -W -f='${Status}' "$package" 2>/dev/null | grep -q "install ok installed" || missing+=("$package")
 done
 command -v cc >/dev/null 2>&1 || missing+=(gcc)

@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 
 use kitchen_sac::bench;
 use kitchen_sac::env::kitchen::{KitchenConfig, KitchenEnv, KitchenModel, ObservationLayout, Preset, Task};
+use kitchen_sac::env::Environment;
 use kitchen_sac::rollout;
 
 #[derive(Parser)]
@@ -59,6 +60,10 @@ enum Command {
         /// Bootstrap resamples for confidence intervals.
         #[arg(long, default_value_t = 2000)]
         resamples: usize,
+        /// Skip the paper's Figures 9–12 (frames of a saved policy's successful episode per
+        /// task, rendered headless with MuJoCo on EGL).
+        #[arg(long)]
+        no_snapshots: bool,
     },
     /// Run one run of an experiment's grid, into the sweep's layout, on every core; an
     /// unfinished run continues from its checkpoint, an ended one is skipped (as in `sweep`).
@@ -93,6 +98,30 @@ enum Command {
         seeds: Option<Vec<u64>>,
         /// Where the per-episode table goes (CSV and Parquet; a `-summary` table beside it).
         /// Default: RUN_DIR/policy/evaluation.csv.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Render an episode headless (MuJoCo's renderer on EGL) into PNG frames and an animated
+    /// GIF: a run's saved policy, or the scripted expert with --expert.
+    Render {
+        /// A run folder with a saved policy (not with --expert).
+        #[arg(required_unless_present = "expert")]
+        run_dir: Option<PathBuf>,
+        /// Render the scripted expert instead, on --task with the paper preset.
+        #[arg(long, requires = "task", conflicts_with = "run_dir")]
+        expert: bool,
+        #[arg(long)]
+        task: Option<Task>,
+        /// Environment seed of the episode.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Draw every this many env steps (and the reset and the last step).
+        #[arg(long, default_value_t = 5)]
+        every: usize,
+        /// Frame size in pixels, WIDTHxHEIGHT (at most 640x480).
+        #[arg(long, default_value = "320x240")]
+        size: String,
+        /// Output folder. Default: RUN_DIR/video, or results/video-expert-<task>.
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -334,6 +363,39 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Demos { command } => demos_command(command),
+        Command::Render { run_dir, expert, task, seed, every, size, out } => {
+            let (width, height) = size
+                .split_once('x')
+                .and_then(|(w, h)| Some((w.parse::<usize>().ok()?, h.parse::<usize>().ok()?)))
+                .ok_or_else(|| anyhow::anyhow!("--size {size}: expected WIDTHxHEIGHT, e.g. 320x240"))?;
+            let options = kitchen_sac::video::RenderOptions { width, height, every, ..Default::default() };
+            let (recording, files) = if expert {
+                let task = task.expect("clap requires --task with --expert");
+                let mut env = kitchen_sac::video::environment(&KitchenConfig::preset(Preset::Paper, vec![task]))?;
+                let expert = kitchen_sac::demos::expert::ScriptedExpert::new(&env, task)?;
+                let out = out.unwrap_or_else(|| PathBuf::from("results").join(format!("video-expert-{}", task.slug())));
+                kitchen_sac::video::render_episode(&mut env, task, &mut kitchen_sac::video::Actor::Expert(expert), seed, &options, &out)?
+            } else {
+                let run_dir = run_dir.expect("clap requires RUN_DIR without --expert");
+                let spec = kitchen_sac::sweep::read_config(&run_dir)?;
+                let policy = kitchen_sac::policy::Policy::load(&run_dir)?;
+                let mut env = kitchen_sac::video::environment(&spec.env)?;
+                policy.check_sizes(env.observation_size(), env.action_size()).map_err(|e| anyhow::anyhow!("{}: {e}", run_dir.display()))?;
+                let out = out.unwrap_or_else(|| run_dir.join("video"));
+                kitchen_sac::video::render_episode(&mut env, spec.task, &mut kitchen_sac::video::Actor::Policy(&policy), seed, &options, &out)?
+            };
+            let e = recording.episode;
+            println!(
+                "{} frames of an episode of {} steps on seed {}: {}, return {:.2}",
+                recording.frames.len(),
+                e.length,
+                e.seed,
+                if e.success { "success" } else { "no success" },
+                e.episode_return
+            );
+            println!("wrote {} PNG frames and {}", files.len() - 1, files.last().expect("the GIF").display());
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Evaluate { run_dir, episodes, seeds, out } => {
             let seeds = seeds.unwrap_or_else(|| (0..episodes as u64).map(|i| kitchen_sac::evaluate::FRESH_SEEDS + i).collect());
             anyhow::ensure!(!seeds.is_empty(), "--episodes must be at least 1");
@@ -345,10 +407,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Figures { folder, ema_alpha, resamples } => {
+        Command::Figures { folder, ema_alpha, resamples, no_snapshots } => {
             anyhow::ensure!(ema_alpha > 0.0 && ema_alpha <= 1.0, "--ema-alpha {ema_alpha}: expected a value in (0, 1]");
             anyhow::ensure!(resamples > 0, "--resamples must be at least 1");
-            let options = kitchen_sac::figures::FigureOptions { ema_alpha, resamples, ..Default::default() };
+            let options = kitchen_sac::figures::FigureOptions { ema_alpha, resamples, snapshots: !no_snapshots, ..Default::default() };
             let report = kitchen_sac::figures::make_figures(&folder, &options)?;
             for file in &report.files {
                 println!("wrote {}", file.display());

@@ -21,7 +21,6 @@ use serde::Serialize;
 
 use crate::env::kitchen::{KitchenEnv, KitchenModel};
 use crate::env::Environment;
-use crate::experiment::RunSpec;
 use crate::metrics::{records_frame, write_table};
 use crate::policy::Policy;
 use crate::run::{evaluation_episode, EvaluationEpisode};
@@ -63,10 +62,7 @@ impl Statistic {
 /// episodes in parallel on the current rayon pool; the result does not depend on the threads).
 pub fn evaluate_run(run_dir: &Path, seeds: &[u64]) -> anyhow::Result<PolicyEvaluation> {
     anyhow::ensure!(!seeds.is_empty(), "no seeds to evaluate on");
-    let config_path = run_dir.join(crate::sweep::CONFIG);
-    let text = std::fs::read_to_string(&config_path)
-        .map_err(|e| anyhow::anyhow!("{}: {e}: expected a run folder (results/<sweep>/<task>/<method>/seed-<k>)", config_path.display()))?;
-    let spec: RunSpec = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: not a run configuration: {e}", config_path.display()))?;
+    let spec = crate::sweep::read_config(run_dir)?;
     let policy = Policy::load(run_dir)?;
     let model = Arc::new(KitchenModel::load_default(spec.env.gravity)?);
     let probe = KitchenEnv::with_model(model.clone(), spec.env.clone())?;

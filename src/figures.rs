@@ -48,11 +48,14 @@ pub struct FigureOptions {
     pub resamples: usize,
     /// Episodes of the trailing window of the success-rate curves.
     pub success_window: usize,
+    /// Draw the paper's Figures 9–12 (frames of a successful episode of a saved policy per
+    /// task), which renders with MuJoCo on EGL.
+    pub snapshots: bool,
 }
 
 impl Default for FigureOptions {
     fn default() -> FigureOptions {
-        FigureOptions { ema_alpha: 0.3, resamples: 2000, success_window: 50 }
+        FigureOptions { ema_alpha: 0.3, resamples: 2000, success_window: 50, snapshots: true }
     }
 }
 
@@ -96,6 +99,7 @@ const UPDATE_POINTS: usize = 4000;
 /// One run's data, as read from its folder.
 #[derive(Debug, Clone)]
 struct Run {
+    dir: PathBuf,
     spec: RunSpec,
     manifest: Manifest,
     /// (episode, return, success, env_steps)
@@ -198,7 +202,7 @@ fn read_runs(folder: &Path, alpha: f64) -> anyhow::Result<(Vec<Run>, Vec<String>
         // Updates a run of this configuration makes at most, for a stride common to its seeds.
         let most_updates = spec.run.schedule.total_episodes() * spec.env.max_episode_steps * spec.run.sac.updates_per_step;
         let update_stride = most_updates.div_ceil(UPDATE_POINTS).max(1);
-        let mut run = Run { spec, manifest, episodes: vec![], updates: vec![], update_stride, missing: vec![] };
+        let mut run = Run { dir: dir.to_path_buf(), spec, manifest, episodes: vec![], updates: vec![], update_stride, missing: vec![] };
         // A run still going has its CSV tables so far; an ended one its Parquet tables.
         match read_table(dir, "episodes") {
             Ok(frame) => {
@@ -755,11 +759,78 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
     let final_title = format!("Final success per method and task{demo_label}{}", backend_label(&all_backends));
     render!(files, out, "final-success", (1300, 700), |root| draw_final(&root, &final_title, &scores));
 
-    let report = report(folder, &runs, &gaps, &training, &comparisons, options)?;
+    let mut snapshots = Vec::new();
+    if options.snapshots {
+        for (number, task) in SNAPSHOT_FIGURES {
+            match snapshot_figure(&runs, number, task, &out) {
+                Ok(Some((file, label))) => {
+                    files.push(file.clone());
+                    snapshots.push((number, task, Some(file), label));
+                }
+                Ok(None) if runs.iter().any(|r| r.spec.task == task) => snapshots.push((
+                    number,
+                    task,
+                    None,
+                    format!("not drawn: no finished three-phase run's saved policy succeeded in {SNAPSHOT_SEEDS} evaluation episodes"),
+                )),
+                Ok(None) => {}
+                Err(e) => warnings.push(format!("Figure {number} ({task}) not drawn: {e:#}")),
+            }
+        }
+    }
+    let report = report(folder, &runs, &gaps, &training, &comparisons, &snapshots, options)?;
     let report_path = folder.join("REPORT.md");
     crate::atomic_file::write_atomically(&report_path, |w| std::io::Write::write_all(w, report.as_bytes()))?;
     files.push(report_path);
     Ok(FiguresReport { files, gaps, warnings })
+}
+
+/// The paper's snapshot figures: its number for each task.
+const SNAPSHOT_FIGURES: [(u32, Task); 4] = [(9, Task::HingeCabinet), (10, Task::TopBurner), (11, Task::SlideCabinet), (12, Task::Microwave)];
+/// Evaluation episodes tried per saved policy for a successful one.
+const SNAPSHOT_SEEDS: u64 = 20;
+const SNAPSHOT_FRAMES: usize = 6;
+
+/// Figure `number`: frames of the first successful evaluation episode (the run's own
+/// evaluation seeds) of a finished three-phase run's saved policy on `task`, lowest seed
+/// first; PNG only (the frames are pixels). Returns the file and which run and episode it shows.
+fn snapshot_figure(runs: &[Run], number: u32, task: Task, out: &Path) -> anyhow::Result<Option<(PathBuf, String)>> {
+    let mut candidates: Vec<&Run> = runs.iter().filter(|r| r.spec.task == task && r.spec.method == Method::ThreePhase && r.manifest.status == crate::sweep::RunStatus::Done).collect();
+    candidates.sort_by_key(|r| r.spec.seed);
+    for run in candidates {
+        let Ok(policy) = crate::policy::Policy::load(&run.dir) else { continue };
+        if !policy.card.final_policy {
+            continue;
+        }
+        let mut env = crate::video::environment(&run.spec.env)?;
+        let first = crate::run::evaluation_seed(run.spec.seed);
+        let seeds: Vec<u64> = (0..SNAPSHOT_SEEDS).map(|i| first + i).collect();
+        let options = crate::video::RenderOptions::default();
+        let Some(recording) = crate::video::success_frames(&mut env, task, &policy, &seeds, SNAPSHOT_FRAMES, &options)? else { continue };
+        let label = format!("{} / seed {}, evaluation episode on env seed {} ({} steps, {})", run.spec.method.name(), run.spec.seed, recording.episode.seed, recording.episode.length, setting(run));
+        let title = format!("Paper Figure {number}: {task}, the saved three-phase policy (seed {}) in a successful evaluation episode", run.spec.seed);
+        let path = out.join(format!("figure-{number}-{}-snapshots.png", task.slug()));
+        let (w, h) = (options.width as u32, options.height as u32);
+        let gap = 8;
+        let size = (SNAPSHOT_FRAMES as u32 * (w + gap) + gap, h + 90);
+        let temporary = out.join(format!(".figure-{number}.tmp.png"));
+        {
+            let root = BitMapBackend::new(&temporary, size).into_drawing_area();
+            root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            root.draw(&Text::new(title.clone(), (gap as i32, 8), ("sans-serif", 18).into_font())).map_err(|e| anyhow::anyhow!("{e}"))?;
+            for (i, (step, frame)) in recording.steps.iter().zip(&recording.frames).enumerate() {
+                let x = (gap + i as u32 * (w + gap)) as i32;
+                let element = BitMapElement::with_owned_buffer((x, 36), (w, h), frame.rgb.clone()).expect("width × height × 3 bytes");
+                root.draw(&element).map_err(|e| anyhow::anyhow!("{e}"))?;
+                root.draw(&Text::new(format!("step {step}"), (x + w as i32 / 2 - 28, 36 + h as i32 + 8), ("sans-serif", 16).into_font())).map_err(|e| anyhow::anyhow!("{e}"))?;
+            }
+            root.draw(&Text::new(label.clone(), (gap as i32, 36 + h as i32 + 34), ("sans-serif", 14).into_font())).map_err(|e| anyhow::anyhow!("{e}"))?;
+            root.present().map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        }
+        std::fs::rename(&temporary, &path)?;
+        return Ok(Some((path, label)));
+    }
+    Ok(None)
 }
 
 /// The report's section on the physics backend: one line, or a loud warning and which run used
@@ -818,7 +889,15 @@ fn cell(values: &[f64], resamples: usize) -> String {
     format!("{m:.2} [{lo:.2}, {hi:.2}]")
 }
 
-fn report(folder: &Path, runs: &[Run], gaps: &[String], training: &[(Task, Method, String)], comparisons: &[(Task, String)], options: &FigureOptions) -> anyhow::Result<String> {
+fn report(
+    folder: &Path,
+    runs: &[Run],
+    gaps: &[String],
+    training: &[(Task, Method, String)],
+    comparisons: &[(Task, String)],
+    snapshots: &[(u32, Task, Option<PathBuf>, String)],
+    options: &FigureOptions,
+) -> anyhow::Result<String> {
     let summary = crate::metrics::read_parquet(&folder.join("summary.parquet"))?;
     let text = |name: &str| -> anyhow::Result<Vec<String>> { Ok(summary.column(name)?.str()?.iter().map(|s| s.unwrap_or("").to_string()).collect()) };
     let float = |name: &str| -> anyhow::Result<Vec<Option<f64>>> { Ok(summary.column(name)?.cast(&polars::prelude::DataType::Float64)?.f64()?.iter().collect()) };
@@ -904,6 +983,12 @@ Share of successful episodes in each phase and over the last 100 episodes: mean 
     }
     out += "- final success, IQM with stratified-bootstrap intervals: [PNG](figures/final-success.png), [SVG](figures/final-success.svg)
 ";
+    for (number, task, file, label) in snapshots {
+        match file.as_ref().and_then(|f| f.file_name()) {
+            Some(name) => out += &format!("- Figure {number} ({task}), frames of a successful episode: [PNG](figures/{}) — {label}\n", name.to_string_lossy()),
+            None => out += &format!("- Figure {number} ({task}): {label}\n"),
+        }
+    }
     out += "
 ## Gaps
 

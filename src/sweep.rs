@@ -239,6 +239,14 @@ pub fn dry_run(experiment: &Experiment, options: &SweepOptions) -> String {
     out
 }
 
+/// A run folder's resolved configuration (`config.json`), with an error that says what a run
+/// folder is.
+pub fn read_config(run_dir: &Path) -> anyhow::Result<RunSpec> {
+    let path = run_dir.join(CONFIG);
+    let text = std::fs::read_to_string(&path).map_err(|e| anyhow::anyhow!("{}: {e}: expected a run folder (results/<sweep>/<task>/<method>/seed-<k>)", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: not a run configuration: {e}", path.display()))
+}
+
 fn read_manifest(dir: &Path) -> Option<Manifest> {
     let text = std::fs::read_to_string(dir.join(MANIFEST)).ok()?;
     serde_json::from_str(&text).ok()

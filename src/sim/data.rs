@@ -73,6 +73,11 @@ impl Data {
         &self.model
     }
 
+    /// The raw state, for the renderer (`super::render`).
+    pub(super) fn as_mut_ptr(&mut self) -> *mut ffi::mjData {
+        self.raw.as_ptr()
+    }
+
     fn raw(&self) -> &ffi::mjData {
         // SAFETY: the pointer came from mj_makeData and stays valid until Drop.
         unsafe { self.raw.as_ref() }

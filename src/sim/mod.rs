@@ -15,14 +15,20 @@
 //! load time the library's `mj_version()` is checked against the headers the bindings came
 //! from, because struct layouts differ between releases.
 //!
+//! - [`Renderer`] draws a state with MuJoCo's own offscreen renderer on a headless EGL context
+//!   (a GPU's driver, or Mesa's software OpenGL), through a small C shim compiled against the
+//!   backend's headers (`render_shim.c`), since the renderer's structs differ between releases.
+//!
 //! Not here: anything about the kitchen, tasks, observations or actions (see `crate::env`).
 
 mod data;
 mod ffi;
 mod model;
+mod render;
 
 pub use data::{Data, Warning};
 pub use model::{Joint, JointKind, Model};
+pub use render::{Image, Renderer};
 
 use std::path::PathBuf;
 
@@ -43,6 +49,8 @@ pub enum SimError {
     UnknownName { path: PathBuf, kind: &'static str, name: String },
     #[error("{what} has length {got}, but the model needs {expected}")]
     Length { what: &'static str, expected: usize, got: usize },
+    #[error("cannot render headless: {0}")]
+    Render(String),
 }
 
 /// Where this build's MuJoCo comes from, fixed at build time by the `mujoco-3` feature (or

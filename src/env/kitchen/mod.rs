@@ -21,7 +21,7 @@ pub use task::{Task, UnknownTask, BONUS_THRESH};
 use std::sync::Arc;
 
 use super::{check_action, EnvError, Environment, NumpyRng, Step};
-use crate::sim::{Data, Warning};
+use crate::sim::{Data, Image, Model, Renderer, Warning};
 
 /// MuJoCo steps per environment step.
 pub const FRAME_SKIP: usize = 40;
@@ -220,6 +220,20 @@ impl KitchenEnv {
 }
 
 impl KitchenEnv {
+    /// Draws the current state with `renderer` (made for this environment's model), the camera
+    /// looking at `task`'s object: the anchor of its first joint, from the front of the kitchen.
+    pub fn render(&mut self, renderer: &mut Renderer, task: Task) -> Result<Image, EnvError> {
+        let joint = self.kitchen.model().joint(task.joint_names()[0]).map_err(EnvError::Sim)?;
+        let (anchor, _) = self.data.joint_frame(joint.id);
+        renderer.look_at(anchor, 2.2, 120.0, -30.0);
+        renderer.render(&mut self.data).map_err(EnvError::Sim)
+    }
+
+    /// The MuJoCo model this environment steps (to make a [`Renderer`] for it).
+    pub fn sim_model(&self) -> &Arc<Model> {
+        self.kitchen.model()
+    }
+
     /// What the observation vector holds, part by part, in order, with each part's length
     /// (written beside saved policies, so a reader can build observations without this code).
     pub fn observation_parts(&self) -> Vec<(String, usize)> {
