@@ -84,6 +84,10 @@ pub struct Manifest {
     /// Threads of the run's own pool (0 in manifests written before they were recorded).
     #[serde(default)]
     pub threads: usize,
+    /// The commits of the binaries that ran this run before it was last resumed, oldest first
+    /// (`git_commit` is the latest one's).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub earlier_commits: Vec<String>,
 }
 
 /// The demonstrations a run learned from.
@@ -753,9 +757,14 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         updates: 0,
         wall_seconds: 0.0,
         threads: context.threads,
+        earlier_commits: Vec::new(),
     };
     if let (Some(previous), true) = (read_manifest(dir), resume.is_some()) {
         manifest.started = previous.started;
+        manifest.earlier_commits = previous.earlier_commits;
+        if previous.git_commit != manifest.git_commit {
+            manifest.earlier_commits.push(previous.git_commit);
+        }
     }
     write_json(&dir.join(MANIFEST), &manifest)?;
     let observation_parts = KitchenEnv::with_model(context.model.clone(), spec.env.clone())?.observation_parts();
