@@ -767,12 +767,15 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
                     files.push(file.clone());
                     snapshots.push((number, task, Some(file), label));
                 }
-                Ok(None) if runs.iter().any(|r| r.spec.task == task) => snapshots.push((
-                    number,
-                    task,
-                    None,
-                    format!("not drawn: no finished three-phase run's saved policy succeeded in {SNAPSHOT_SEEDS} evaluation episodes"),
-                )),
+                Ok(None) if runs.iter().any(|r| r.spec.task == task) => {
+                    let with_policy = runs.iter().any(|r| r.spec.task == task && r.spec.method == Method::ThreePhase && r.dir.join(crate::policy::FOLDER).join(crate::policy::CARD).exists());
+                    let why = if with_policy {
+                        format!("no finished three-phase run's saved policy succeeded in {SNAPSHOT_SEEDS} evaluation episodes")
+                    } else {
+                        "no three-phase run of this task has a saved policy (runs made before policies were saved, or not finished)".to_string()
+                    };
+                    snapshots.push((number, task, None, format!("not drawn: {why}")));
+                }
                 Ok(None) => {}
                 Err(e) => warnings.push(format!("Figure {number} ({task}) not drawn: {e:#}")),
             }
@@ -802,6 +805,14 @@ fn snapshot_figure(runs: &[Run], number: u32, task: Task, out: &Path) -> anyhow:
         if !policy.card.final_policy {
             continue;
         }
+        // Physics differ between MuJoCo releases after contact: replay on the run's own.
+        anyhow::ensure!(
+            run.manifest.backend.is_empty() || run.manifest.backend == crate::sim::backend(),
+            "{}'s policy was trained on {}, this binary runs {}: draw it with a binary of that backend (e.g. --features mujoco-3)",
+            run.spec.label(),
+            run.manifest.backend,
+            crate::sim::backend()
+        );
         let mut env = crate::video::environment(&run.spec.env)?;
         let first = crate::run::evaluation_seed(run.spec.seed);
         let seeds: Vec<u64> = (0..SNAPSHOT_SEEDS).map(|i| first + i).collect();
