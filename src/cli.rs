@@ -652,12 +652,19 @@ fn sweep_and_report(experiment: &kitchen_sac::experiment::Experiment, options: &
         report.wall_seconds,
         report.env_steps as f64 / report.wall_seconds.max(1e-9)
     );
-    if report.failed.is_empty() {
-        Ok(ExitCode::SUCCESS)
-    } else {
-        for failure in &report.failed {
-            eprintln!("failed: {failure}");
-        }
-        Ok(ExitCode::FAILURE)
+    for failure in &report.failed {
+        eprintln!("failed: {failure}");
     }
+    if report.signalled {
+        for run in &report.interrupted {
+            eprintln!("interrupted: {run} (checkpointed)");
+        }
+        eprintln!("stopped by a signal; the same command resumes the sweep (exit status {INTERRUPTED_EXIT})");
+        return Ok(ExitCode::from(INTERRUPTED_EXIT));
+    }
+    Ok(if report.failed.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }
+
+/// The exit status of a sweep stopped by SIGTERM or SIGINT after checkpointing its runs (BSD's
+/// EX_TEMPFAIL: try again later); `scripts/slurm-array.sh` requeues its job on it.
+const INTERRUPTED_EXIT: u8 = 75;

@@ -232,7 +232,7 @@ fn read_runs(folder: &Path, alpha: f64) -> anyhow::Result<(Vec<Run>, Vec<String>
                 Err(why) => run.missing.push(format!("updates.parquet ({why})")),
             },
         }
-        if run.manifest.status == crate::sweep::RunStatus::Running {
+        if run.manifest.status.is_unfinished() {
             if run.episodes.is_empty() {
                 gaps.push(format!("{relative}: still running (started {}), no records yet", run.manifest.started));
             } else {
@@ -699,7 +699,7 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
     register_font();
     let (runs, gaps) = read_runs(folder, options.ema_alpha)?;
     let mut warnings = Vec::new();
-    let running = runs.iter().filter(|r| r.manifest.status == crate::sweep::RunStatus::Running).count();
+    let running = runs.iter().filter(|r| r.manifest.status.is_unfinished()).count();
     if !folder.join("summary.parquet").exists() || running > 0 {
         // A sweep writes its summary when it ends; one still running has none yet, or an old one.
         crate::sweep::write_summary(folder)?;
@@ -733,7 +733,7 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
         let missing: Vec<String> = runs.iter().filter(|r| r.spec.task == *task && r.spec.method == *method && r.episodes.is_empty()).map(|r| format!("seed {}", r.spec.seed)).collect();
         let unfinished: Vec<String> = group
             .iter()
-            .filter(|r| r.manifest.status == crate::sweep::RunStatus::Running)
+            .filter(|r| r.manifest.status.is_unfinished())
             .map(|r| format!("seed {} at {}/{}", r.spec.seed, r.episodes.len(), r.spec.run.schedule.total_episodes()))
             .collect();
         let title = format!(

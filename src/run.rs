@@ -86,6 +86,11 @@ pub trait Sink {
     /// The agent to keep, handed over with each checkpoint and once more when the run is done
     /// (`final_policy`); a sink saves it or not.
     fn policy(&mut self, _agent: &Sac, _point: PolicyPoint) {}
+    /// Asked after every episode: stop here (a signal came)? The run then writes a checkpoint
+    /// and ends [`RunOutcome::Interrupted`], to be resumed later.
+    fn should_stop(&self) -> bool {
+        false
+    }
 }
 
 /// When a policy is handed to [`Sink::policy`].
@@ -154,6 +159,9 @@ pub enum RunOutcome {
     Done { episodes: usize, env_steps: usize, updates: usize },
     /// An update produced a non-finite value; the run stopped there (that update is recorded).
     Diverged { episode: usize, update: usize },
+    /// Stopped between two episodes when its sink asked ([`Sink::should_stop`]), after a
+    /// checkpoint of that point: resuming from it continues as if never stopped.
+    Interrupted { next_episode: usize },
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -408,7 +416,8 @@ pub fn train_profiled<E: Environment>(
                 success_rate,
             });
         }
-        if episode + 1 < total_episodes && sink.wants_checkpoint(episode + 1) {
+        let stop = episode + 1 < total_episodes && sink.should_stop();
+        if episode + 1 < total_episodes && (stop || sink.wants_checkpoint(episode + 1)) {
             sink.checkpoint(&Checkpoint {
                 next_episode: episode + 1,
                 env_steps,
@@ -420,6 +429,11 @@ pub fn train_profiled<E: Environment>(
                 env_rng: env.random_state(),
             });
             sink.policy(&agent, PolicyPoint { episodes_done: episode + 1, env_steps, final_policy: false });
+        }
+        if stop {
+            let outcome = RunOutcome::Interrupted { next_episode: episode + 1 };
+            sink.finished(&outcome);
+            return Ok(outcome);
         }
     }
     sink.policy(&agent, PolicyPoint { episodes_done: total_episodes, env_steps, final_policy: true });

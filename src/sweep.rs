@@ -23,7 +23,7 @@
 use std::collections::BTreeSet;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -50,9 +50,19 @@ pub const CHECKPOINT: &str = "checkpoint.bin";
 #[serde(rename_all = "kebab-case")]
 pub enum RunStatus {
     Running,
+    /// Stopped by a signal between two episodes, with a checkpoint there: resumed like a
+    /// running one.
+    Interrupted,
     Done,
     Diverged,
     Failed,
+}
+
+impl RunStatus {
+    /// Running or interrupted: a sweep on the folder continues it.
+    pub fn is_unfinished(self) -> bool {
+        matches!(self, RunStatus::Running | RunStatus::Interrupted)
+    }
 }
 
 /// What a run's folder says about where it came from and how it ended.
@@ -148,6 +158,10 @@ pub struct SweepReport {
     pub ran: usize,
     pub skipped: usize,
     pub failed: Vec<String>,
+    /// Runs stopped by a signal, with a checkpoint (resume with the same command).
+    pub interrupted: Vec<String>,
+    /// A SIGTERM or SIGINT came: some runs may not have started.
+    pub signalled: bool,
     pub env_steps: usize,
     pub wall_seconds: f64,
 }
@@ -203,7 +217,7 @@ pub fn dry_run(experiment: &Experiment, options: &SweepOptions) -> String {
         let rate = if sac.precision.effective() == crate::agent::Precision::Bf16 { 190e9 } else { 100e9 };
         update_flops += u as f64 * per_update / rate;
         let state = match read_manifest(&folder.join(spec.relative_dir())) {
-            Some(m) if m.status != RunStatus::Running && !options.fresh => format!(" [{:?}: skipped]", m.status).to_lowercase(),
+            Some(m) if !m.status.is_unfinished() && !options.fresh => format!(" [{:?}: skipped]", m.status).to_lowercase(),
             _ => String::new(),
         };
         out += &format!("  {:<45} {:>6} episodes, ≤ {:>8} env steps{state}\n", spec.label(), e, s);
@@ -305,6 +319,8 @@ struct RunSink {
     checkpoint_every: usize,
     dir: PathBuf,
     policy: policy::SaveContext,
+    /// Set by SIGTERM or SIGINT.
+    stop: Arc<AtomicBool>,
 }
 
 /// A run's three tables while it runs: episode and evaluation rows appended as they happen,
@@ -318,6 +334,10 @@ struct LiveTables {
 impl LiveTables {
     /// The tables holding `records` (none, or a checkpoint's): a resumed run's files cut back.
     fn create(dir: &Path, records: &MemorySink) -> Result<LiveTables, metrics::MetricsError> {
+        // Parquet tables are written when a run ends; one that goes on again has none.
+        for stem in ["episodes", "updates", "evaluations"] {
+            let _ = std::fs::remove_file(dir.join(format!("{stem}.parquet")));
+        }
         Ok(LiveTables {
             episodes: LiveCsv::create(&dir.join("episodes.csv"), &EPISODE_COLUMNS, &records.episodes)?,
             updates: LiveCsv::create(&dir.join("updates.csv"), &UPDATE_COLUMNS, &records.updates)?,
@@ -420,6 +440,9 @@ impl Sink for RunSink {
         if let Err(e) = save_checkpoint(&self.dir.join(CHECKPOINT), checkpoint, &records) {
             eprintln!("{}: cannot write a checkpoint: {e}", self.progress.label);
         }
+    }
+    fn should_stop(&self) -> bool {
+        self.stop.load(Ordering::SeqCst)
     }
     fn policy(&mut self, agent: &Sac, point: PolicyPoint) {
         if let Err(e) = policy::save(&self.dir, agent, &self.policy, point.episodes_done, point.env_steps, point.final_policy) {
@@ -528,6 +551,22 @@ impl Progress {
     }
 }
 
+/// The flag SIGTERM and SIGINT set (registered once per process). A second signal while it is
+/// set exits at once, with status 1.
+fn stop_on_signals() -> anyhow::Result<Arc<AtomicBool>> {
+    static FLAG: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
+    if let Some(flag) = FLAG.get() {
+        return Ok(flag.clone());
+    }
+    let flag = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        // The conditional one first: it fires only if the flag is already set.
+        signal_hook::flag::register_conditional_shutdown(signal, 1, flag.clone())?;
+        signal_hook::flag::register(signal, flag.clone())?;
+    }
+    Ok(FLAG.get_or_init(|| flag).clone())
+}
+
 /// Runs the sweep (or its shard) and writes the summary.
 pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Result<SweepReport> {
     let started = Instant::now();
@@ -538,8 +577,9 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
         refuse_changed_configurations(&folder, &runs)?;
     }
     let (todo, skipped): (Vec<&RunSpec>, Vec<&RunSpec>) = runs.into_iter().partition(|spec| {
-        options.fresh || read_manifest(&folder.join(spec.relative_dir())).is_none_or(|m| m.status == RunStatus::Running)
+        options.fresh || read_manifest(&folder.join(spec.relative_dir())).is_none_or(|m| m.status.is_unfinished())
     });
+    let stop = stop_on_signals()?;
     for spec in &skipped {
         eprintln!("{}: already ended, skipped (--fresh reruns it)", spec.label());
     }
@@ -573,6 +613,7 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
     overall.set_style(ProgressStyle::with_template("sweep {bar:30} {pos}/{len} episodes, {elapsed} elapsed, ETA {eta}, {msg}").expect("template"));
     let machine = Arc::new(MachineRate { started: Instant::now(), env_steps: AtomicUsize::new(0) });
     let failed = Mutex::new(Vec::new());
+    let interrupted = Mutex::new(Vec::new());
     let env_steps = Mutex::new(0usize);
     let (next_run, ended_runs) = (AtomicUsize::new(0), AtomicUsize::new(0));
     let run_next = |index: usize| -> anyhow::Result<()> {
@@ -603,11 +644,14 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
             env_steps: 0,
             machine: machine.clone(),
         };
-        let context = RunContext { resume: !options.fresh, sweep: &experiment.name, model: model_for(spec.env.gravity), model_hash: &model_hash, threads };
+        let context = RunContext { resume: !options.fresh, sweep: &experiment.name, model: model_for(spec.env.gravity), model_hash: &model_hash, threads, stop: stop.clone() };
         // The run's matrix multiplies and twin critics split across its own pool.
         match pool.install(|| run_one(spec, &dir, demos.as_deref(), &context, progress)) {
             Ok(manifest) => {
                 *env_steps.lock().expect("not poisoned") += manifest.env_steps;
+                if manifest.status == RunStatus::Interrupted {
+                    interrupted.lock().expect("not poisoned").push(format!("{}: after episode {}", spec.label(), manifest.episodes));
+                }
                 if manifest.status == RunStatus::Failed {
                     failed.lock().expect("not poisoned").push(format!("{}: {}", spec.label(), manifest.reason.unwrap_or_default()));
                 }
@@ -623,6 +667,10 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
     std::thread::scope(|scope| {
         for _ in 0..workers {
             scope.spawn(|| loop {
+                // After a signal no run starts; the running ones stop at their next episode's end.
+                if stop.load(Ordering::SeqCst) {
+                    break;
+                }
                 let index = next_run.fetch_add(1, Ordering::SeqCst);
                 if index >= todo.len() {
                     break;
@@ -637,11 +685,14 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
     overall.finish_and_clear();
     let summary = write_summary(&folder)?;
     eprint!("{}", format_summary(&summary));
+    let not_started = if stop.load(Ordering::SeqCst) { todo.len().saturating_sub(next_run.load(Ordering::SeqCst)) } else { 0 };
     Ok(SweepReport {
         folder,
-        ran: todo.len(),
+        ran: todo.len() - not_started,
         skipped: skipped.len(),
         failed: failed.into_inner().expect("not poisoned"),
+        interrupted: interrupted.into_inner().expect("not poisoned"),
+        signalled: stop.load(Ordering::SeqCst),
         env_steps: env_steps.into_inner().expect("not poisoned"),
         wall_seconds: started.elapsed().as_secs_f64(),
     })
@@ -705,6 +756,7 @@ struct RunContext<'a> {
     model_hash: &'a str,
     /// Threads of the run's own pool (its matrix multiplies and twin critics).
     threads: usize,
+    stop: Arc<AtomicBool>,
 }
 
 /// One run into `dir`: manifest `running`, train, tables, config, manifest with the outcome. A
@@ -782,6 +834,7 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
             observation_parts,
             git_commit: git_commit(),
         },
+        stop: context.stop.clone(),
     };
     let state = resume.map(|(state, records)| {
         eprintln!("{}: resuming from its checkpoint after episode {}", spec.label(), state.next_episode);
@@ -799,9 +852,13 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         let transitions: Vec<_> = demos.map(|set| set.transitions(spec.env.observation).collect()).unwrap_or_default();
         Ok(train_from(&mut env, &mut eval_env, &transitions, &spec.run, &mut sink, state)?)
     })();
-    // The whole tables replace the live ones.
+    // The whole tables replace the live ones, once the run has ended; an interrupted run keeps
+    // its live tables (they end at its checkpoint) and its checkpoint.
     sink.live = None;
-    write_records(dir, &sink.records)?;
+    let interrupted = matches!(result, Ok(RunOutcome::Interrupted { .. }));
+    if !interrupted {
+        write_records(dir, &sink.records)?;
+    }
     let records = &sink.records;
     manifest.episodes = records.episodes.len();
     manifest.env_steps = records.episodes.last().map_or(0, |e| e.env_steps);
@@ -814,14 +871,21 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
             manifest.status = RunStatus::Diverged;
             manifest.reason = Some(format!("a non-finite value at update {update} (episode {episode})"));
         }
+        Ok(RunOutcome::Interrupted { next_episode }) => {
+            manifest.status = RunStatus::Interrupted;
+            manifest.ended = None;
+            manifest.reason = Some(format!("stopped by a signal after episode {next_episode}, with a checkpoint there; the same sweep command resumes it"));
+        }
         Err(e) => {
             manifest.status = RunStatus::Failed;
             manifest.reason = Some(format!("{e:#}"));
         }
     }
     write_json(&dir.join(MANIFEST), &manifest)?;
-    // An ended run needs no checkpoint: its records are complete.
-    let _ = std::fs::remove_file(dir.join(CHECKPOINT));
+    if !interrupted {
+        // An ended run needs no checkpoint: its records are complete.
+        let _ = std::fs::remove_file(dir.join(CHECKPOINT));
+    }
     Ok(manifest)
 }
 

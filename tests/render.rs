@@ -49,3 +49,15 @@ fn the_expert_opening_the_microwave_renders_to_frames_and_a_gif() {
     assert_eq!(decoded.len(), frames.len(), "one GIF frame per PNG frame");
     assert_eq!(decoded[0].buffer().dimensions(), (320, 240));
 }
+
+#[test]
+fn an_output_folder_that_cannot_be_written_is_named() {
+    let blocker = std::env::temp_dir().join(format!("kitchen-sac-render-blocker-{}", std::process::id()));
+    std::fs::write(&blocker, "a file, not a folder").unwrap();
+    let out = blocker.join("video");
+    let run = Command::new(BIN).args(["render", "--expert", "--task", "microwave", "--every", "50", "--out"]).arg(&out).output().unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success());
+    assert!(stderr.contains(&out.display().to_string()), "{stderr}");
+    assert_eq!(std::fs::read_to_string(&blocker).unwrap(), "a file, not a folder", "nothing overwritten");
+}

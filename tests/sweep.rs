@@ -316,3 +316,47 @@ fn overrides_are_recorded_and_a_folder_refuses_another_configuration() {
     let stderr = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success() && stderr.contains("`sac.hiden`: unknown") && stderr.contains("(from --set sac.hiden=[4])"), "{stderr}");
 }
+
+/// Sends `signal` to a sweep in the middle of its run, then checks what it left and that the
+/// same command finishes it with the records of an uninterrupted sweep.
+fn stopped_by(signal: &str, name: &str) {
+    let reference = scratch(&format!("{name}-uninterrupted"));
+    run_ok(sweep_command(&reference, LONG_RUN, &["--out", reference.join("results").to_str().unwrap()]));
+    let run_dir = |root: &Path| root.join("results/long/microwave/three-phase/seed-3");
+
+    let dir = scratch(name);
+    let child = sweep_command(&dir, LONG_RUN, &["--out", dir.join("results").to_str().unwrap()]).stderr(Stdio::piped()).spawn().unwrap();
+    let started = Instant::now();
+    // Between two regular checkpoints (every 2 episodes): 3 episodes done.
+    while std::fs::read_to_string(run_dir(&dir).join("episodes.csv")).map_or(0, |t| t.lines().count()) < 1 + 3 {
+        assert!(started.elapsed() < Duration::from_secs(120), "no episodes in time");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    assert!(Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap().success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(75), "{stderr}");
+    assert!(stderr.contains("stopped by a signal") && stderr.contains("interrupted: microwave / three-phase / seed 3"), "{stderr}");
+    let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir(&dir).join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["status"], "interrupted", "{manifest}");
+    let episodes = manifest["episodes"].as_u64().unwrap() as usize;
+    assert!((3..14).contains(&episodes), "{manifest}");
+    assert!(run_dir(&dir).join("checkpoint.bin").exists(), "a checkpoint where it stopped");
+    let rows = std::fs::read_to_string(run_dir(&dir).join("episodes.csv")).unwrap().lines().count() - 1;
+    assert_eq!(rows, episodes, "no episode after the checkpoint");
+    assert!(!run_dir(&dir).join("episodes.parquet").exists(), "an unfinished run has only its live tables");
+
+    let log = run_ok(sweep_command(&dir, LONG_RUN, &["--out", dir.join("results").to_str().unwrap()]));
+    assert!(log.contains(&format!("resuming from its checkpoint after episode {episodes}")), "{log}");
+    assert_eq!(records(&dir.join("results/long")), records(&reference.join("results/long")));
+}
+
+#[test]
+fn sigterm_checkpoints_the_running_runs_and_exits_for_a_requeue() {
+    stopped_by("-TERM", "sigterm");
+}
+
+#[test]
+fn ctrl_c_stops_a_sweep_the_same_way() {
+    stopped_by("-INT", "sigint");
+}
