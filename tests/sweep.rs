@@ -5,6 +5,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+use common::records;
+
 const BIN: &str = env!("CARGO_BIN_EXE_kitchen-sac");
 
 /// A tiny kitchen sweep: 2 tasks × 2 methods × 2 seeds of 2 short episodes.
@@ -51,33 +54,6 @@ fn run_ok(mut command: Command) -> String {
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
     assert!(out.status.success(), "{stderr}");
     stderr
-}
-
-/// Every run folder's records (CSV, wall-clock columns removed), keyed by its relative path.
-fn records(sweep: &Path) -> Vec<(String, String)> {
-    let mut out = Vec::new();
-    let mut stack = vec![sweep.to_path_buf()];
-    while let Some(dir) = stack.pop() {
-        for entry in std::fs::read_dir(&dir).unwrap().flatten() {
-            let path = entry.path();
-            if path.is_dir() {
-                stack.push(path);
-            } else if path.extension().is_some_and(|e| e == "csv") && path.file_name().unwrap() != "summary.csv" {
-                let mut reader = csv::Reader::from_path(&path).unwrap();
-                let headers = reader.headers().unwrap().clone();
-                let keep: Vec<usize> = (0..headers.len()).filter(|&i| &headers[i] != "wall_seconds").collect();
-                let mut text = keep.iter().map(|&i| headers[i].to_string()).collect::<Vec<_>>().join(",");
-                for row in reader.records() {
-                    let row = row.unwrap();
-                    text += "\n";
-                    text += &keep.iter().map(|&i| row[i].to_string()).collect::<Vec<_>>().join(",");
-                }
-                out.push((path.strip_prefix(sweep).unwrap().display().to_string(), text));
-            }
-        }
-    }
-    out.sort();
-    out
 }
 
 #[test]

@@ -44,3 +44,31 @@ pub fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
     assert_eq!(a.len(), b.len(), "lengths differ");
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
 }
+
+/// Every run folder's records (CSV, wall-clock columns removed), keyed by its relative path.
+pub fn records(sweep: &std::path::Path) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    let mut stack = vec![sweep.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap().flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.extension().is_some_and(|e| e == "csv") && path.file_name().unwrap() != "summary.csv" {
+                let mut reader = csv::Reader::from_path(&path).unwrap();
+                let headers = reader.headers().unwrap().clone();
+                let keep: Vec<usize> = (0..headers.len()).filter(|&i| &headers[i] != "wall_seconds").collect();
+                let mut text = keep.iter().map(|&i| headers[i].to_string()).collect::<Vec<_>>().join(",");
+                for row in reader.records() {
+                    let row = row.unwrap();
+                    text += "\n";
+                    text += &keep.iter().map(|&i| row[i].to_string()).collect::<Vec<_>>().join(",");
+                }
+                out.push((path.strip_prefix(sweep).unwrap().display().to_string(), text));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
