@@ -770,7 +770,7 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
                 Ok(None) if runs.iter().any(|r| r.spec.task == task) => {
                     let with_policy = runs.iter().any(|r| r.spec.task == task && r.spec.method == Method::ThreePhase && r.dir.join(crate::policy::FOLDER).join(crate::policy::CARD).exists());
                     let why = if with_policy {
-                        format!("no finished three-phase run's saved policy succeeded in {SNAPSHOT_SEEDS} evaluation episodes")
+                        "no finished three-phase run's saved policy succeeded in its last evaluation".to_string()
                     } else {
                         "no three-phase run of this task has a saved policy (runs made before policies were saved, or not finished)".to_string()
                     };
@@ -790,9 +790,17 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
 
 /// The paper's snapshot figures: its number for each task.
 const SNAPSHOT_FIGURES: [(u32, Task); 4] = [(9, Task::HingeCabinet), (10, Task::TopBurner), (11, Task::SlideCabinet), (12, Task::Microwave)];
-/// Evaluation episodes tried per saved policy for a successful one.
-const SNAPSHOT_SEEDS: u64 = 20;
 const SNAPSHOT_FRAMES: usize = 6;
+
+/// The last evaluation of a run, if it came after its last episode: (episodes, success rate).
+fn last_evaluation(dir: &Path, total_episodes: usize) -> Option<(usize, f64)> {
+    let frame = read_table(dir, "evaluations").ok()?;
+    let last = frame.height().checked_sub(1)?;
+    let value = |name: &str, dtype: DataType| column(&frame, name, dtype).ok().and_then(|c| c.get(last).ok().map(|v| v.extract::<f64>()).flatten());
+    let after = value("after_episode", DataType::Int64)? as usize;
+    let episodes = value("episodes", DataType::Int64)? as usize;
+    (after == total_episodes).then_some((episodes, value("success_rate", DataType::Float64)?))
+}
 
 /// Figure `number`: frames of the first successful evaluation episode (the run's own
 /// evaluation seeds) of a finished three-phase run's saved policy on `task`, lowest seed
@@ -813,9 +821,16 @@ fn snapshot_figure(runs: &[Run], number: u32, task: Task, out: &Path) -> anyhow:
             run.manifest.backend,
             crate::sim::backend()
         );
+        // The run's last evaluation used this policy on its evaluation seeds: only if it
+        // succeeded there is one of those episodes worth replaying (the others are not tried:
+        // a 500-step episode is seconds to minutes of physics).
+        let Some((episodes, success_rate)) = last_evaluation(&run.dir, run.spec.run.schedule.total_episodes()) else { continue };
+        if success_rate <= 0.0 {
+            continue;
+        }
         let mut env = crate::video::environment(&run.spec.env)?;
         let first = crate::run::evaluation_seed(run.spec.seed);
-        let seeds: Vec<u64> = (0..SNAPSHOT_SEEDS).map(|i| first + i).collect();
+        let seeds: Vec<u64> = (0..episodes as u64).map(|i| first + i).collect();
         let options = crate::video::RenderOptions::default();
         let Some(recording) = crate::video::success_frames(&mut env, task, &policy, &seeds, SNAPSHOT_FRAMES, &options)? else { continue };
         let label = format!("{} / seed {}, evaluation episode on env seed {} ({} steps, {})", run.spec.method.name(), run.spec.seed, recording.episode.seed, recording.episode.length, setting(run));

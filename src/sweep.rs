@@ -551,17 +551,18 @@ impl Progress {
     }
 }
 
-/// The flag SIGTERM and SIGINT set (registered once per process). A second signal while it is
-/// set exits at once, with status 1.
+/// The flag SIGTERM and SIGINT set (registered once per process). A second Ctrl-C while it is
+/// set exits at once, with status 1; a second SIGTERM changes nothing (a cluster may send one to
+/// every process of a job and its script pass one on: both must let the checkpoint be written).
 fn stop_on_signals() -> anyhow::Result<Arc<AtomicBool>> {
     static FLAG: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
     if let Some(flag) = FLAG.get() {
         return Ok(flag.clone());
     }
     let flag = Arc::new(AtomicBool::new(false));
+    // The conditional one first: it fires only if the flag is already set.
+    signal_hook::flag::register_conditional_shutdown(signal_hook::consts::SIGINT, 1, flag.clone())?;
     for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        // The conditional one first: it fires only if the flag is already set.
-        signal_hook::flag::register_conditional_shutdown(signal, 1, flag.clone())?;
         signal_hook::flag::register(signal, flag.clone())?;
     }
     Ok(FLAG.get_or_init(|| flag).clone())
