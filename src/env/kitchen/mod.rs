@@ -217,9 +217,7 @@ impl KitchenEnv {
             episode_task_completions: self.episode_task_completions.clone(),
         }
     }
-}
 
-impl KitchenEnv {
     /// Draws the current state with `renderer` (made for this environment's model), the camera
     /// looking at `task`'s object: the anchor of its first joint, from the front of the kitchen.
     pub fn render(&mut self, renderer: &mut Renderer, task: Task) -> Result<Image, EnvError> {
