@@ -992,8 +992,14 @@ Share of successful episodes in each phase and over the last 100 episodes: mean 
             1 => row_backends.keys().next().unwrap().clone(),
             _ => format!("**MIXED**: {}", backend_counts(&row_backends)),
         };
-        out += &format!("| {task} | {method} | {} | {} | {} | {} | {} | {} | {physics} |
-", rows.len(), cells[0], cells[1], cells[2], cells[3], paper.unwrap_or_else(|| "–".into()));
+        let unfinished: Vec<String> = runs
+            .iter()
+            .filter(|r| Ok(r.spec.task) == task.parse::<Task>() && r.spec.method.name() == method && r.manifest.status.is_unfinished())
+            .map(|r| format!("seed {} at {}/{}", r.spec.seed, r.episodes.len(), r.spec.run.schedule.total_episodes()))
+            .collect();
+        let seeds = if unfinished.is_empty() { rows.len().to_string() } else { format!("{} (**still running**: {})", rows.len(), unfinished.join(", ")) };
+        out += &format!("| {task} | {method} | {seeds} | {} | {} | {} | {} | {} | {physics} |
+", cells[0], cells[1], cells[2], cells[3], paper.unwrap_or_else(|| "–".into()));
     }
     out += "
 ## Figures
