@@ -1,8 +1,8 @@
 //! The Slurm job array on a real Slurm: a one-node cluster on this machine
 //! (`scripts/slurm-local.sh`, Debian's slurm-wlm 22.05 and munge, installed when missing).
-//! The array's shards fill one folder with exactly the unsharded sweep, `figures` draws it, and
-//! an array cancelled in the middle of its runs and submitted again ends with the records of an
-//! uninterrupted sweep.
+//! The array's shards fill one folder with exactly the unsharded sweep, `figures` draws it; an
+//! array cancelled in the middle of its runs and submitted again, and one warned of its time
+//! limit (which requeues itself), each end with the records of an uninterrupted sweep.
 
 mod common;
 
@@ -157,5 +157,25 @@ phases = [{ episodes = 4, expert_ratio = 0.5 }, { episodes = 4, expert_ratio = 0
     wait_for(&conf, &job, Duration::from_secs(600));
     let log = logs_text(&logs);
     assert!(log.contains("microwave / three-phase / seed 1: resuming from its checkpoint"), "{log}");
+    assert_eq!(records(&out.join("long")), records(&dir.join("long-whole/long")), "{log}");
+
+    // 3. The time limit's warning (what `--signal=B:USR1@300` sends the script): the task
+    //    checkpoints, requeues itself and resumes on its own, to the same records.
+    let logs = dir.join("limit-logs");
+    std::fs::create_dir_all(&logs).unwrap();
+    let out = dir.join("limit-sharded");
+    let job = submit(&conf, &long, &out, 2, &logs);
+    let run_dir = out.join("long/microwave/three-phase/seed-1");
+    let started = Instant::now();
+    while std::fs::read_to_string(run_dir.join("episodes.csv")).map_or(0, |t| t.lines().count()) < 1 + 6 {
+        assert!(started.elapsed() < Duration::from_secs(600), "the array did not start in time: {}", slurm(&conf, "squeue", &[]));
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Shard 0 runs the microwave (the grid's first run).
+    slurm(&conf, "scancel", &["--batch", "--signal=USR1", &format!("{job}_0")]);
+    wait_for(&conf, &job, Duration::from_secs(600));
+    let log = logs_text(&logs);
+    assert!(log.contains("time limit near: checkpointing and requeueing"), "{log}");
+    assert!(log.contains("microwave / three-phase / seed 1: resuming from its checkpoint"), "requeued and resumed: {log}");
     assert_eq!(records(&out.join("long")), records(&dir.join("long-whole/long")), "{log}");
 }
