@@ -820,7 +820,9 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         }
     }
     write_json(&dir.join(MANIFEST), &manifest)?;
-    let observation_parts = KitchenEnv::with_model(context.model.clone(), spec.env.clone())?.observation_parts();
+    // A bad environment configuration fails the run like any training error (below).
+    let env = KitchenEnv::with_model(context.model.clone(), spec.env.clone());
+    let observation_parts = env.as_ref().map(KitchenEnv::observation_parts).unwrap_or_default();
     let mut sink = RunSink {
         records: MemorySink::default(),
         live: None,
@@ -848,7 +850,7 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         Err(e) => eprintln!("{}: no live tables ({e}); the run writes its tables when it ends", spec.label()),
     }
     let result = (|| -> anyhow::Result<RunOutcome> {
-        let mut env = KitchenEnv::with_model(context.model.clone(), spec.env.clone())?;
+        let mut env = env?;
         let mut eval_env = KitchenEnv::with_model(context.model.clone(), spec.env.clone())?;
         let transitions: Vec<_> = demos.map(|set| set.transitions(spec.env.observation).collect()).unwrap_or_default();
         Ok(train_from(&mut env, &mut eval_env, &transitions, &spec.run, &mut sink, state)?)
