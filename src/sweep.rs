@@ -648,8 +648,8 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
         let context = RunContext { resume: !options.fresh, sweep: &experiment.name, model: model_for(spec.env.gravity), model_hash: &model_hash, threads, stop: stop.clone() };
         // The run's matrix multiplies and twin critics split across its own pool.
         match pool.install(|| run_one(spec, &dir, demos.as_deref(), &context, progress)) {
-            Ok(manifest) => {
-                *env_steps.lock().expect("not poisoned") += manifest.env_steps;
+            Ok((manifest, steps_here)) => {
+                *env_steps.lock().expect("not poisoned") += steps_here;
                 if manifest.status == RunStatus::Interrupted {
                     interrupted.lock().expect("not poisoned").push(format!("{}: after episode {}", spec.label(), manifest.episodes));
                 }
@@ -760,9 +760,10 @@ struct RunContext<'a> {
     stop: Arc<AtomicBool>,
 }
 
-/// One run into `dir`: manifest `running`, train, tables, config, manifest with the outcome. A
-/// training error is recorded as `failed` (and returned in the manifest), not raised.
-fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context: &RunContext, progress: Progress) -> anyhow::Result<Manifest> {
+/// One run into `dir`: manifest `running`, train, tables, config, manifest with the outcome,
+/// and the env steps it made in this invocation. A training error is recorded as `failed` (and
+/// returned in the manifest), not raised.
+fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context: &RunContext, progress: Progress) -> anyhow::Result<(Manifest, usize)> {
     // Resume from a checkpoint of this very configuration, if the folder has one.
     let same_config = std::fs::read_to_string(dir.join(CONFIG)).ok().and_then(|t| serde_json::from_str::<RunSpec>(&t).ok()).is_some_and(|saved| saved == *spec);
     let resume = if context.resume && same_config && dir.join(CHECKPOINT).exists() {
@@ -845,6 +846,7 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         sink.progress.resume(&sink.records);
         state
     });
+    let resumed_at_steps = sink.records.episodes.last().map_or(0, |e| e.env_steps);
     match LiveTables::create(dir, &sink.records) {
         Ok(live) => sink.live = Some(live),
         Err(e) => eprintln!("{}: no live tables ({e}); the run writes its tables when it ends", spec.label()),
@@ -889,7 +891,9 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         // An ended run needs no checkpoint: its records are complete.
         let _ = std::fs::remove_file(dir.join(CHECKPOINT));
     }
-    Ok(manifest)
+    // The env steps of this invocation (a resumed run's earlier ones were counted before).
+    let steps_here = manifest.env_steps.saturating_sub(resumed_at_steps);
+    Ok((manifest, steps_here))
 }
 
 static EPISODE_COLUMNS: [&str; 9] = ["episode", "episode_return", "success", "length", "phase", "expert_ratio", "env_steps", "updates", "wall_seconds"];
