@@ -236,7 +236,12 @@ fn read_runs(folder: &Path, alpha: f64) -> anyhow::Result<(Vec<Run>, Vec<String>
             if run.episodes.is_empty() {
                 gaps.push(format!("{relative}: still running (started {}), no records yet", run.manifest.started));
             } else {
-                gaps.push(format!("{relative}: still running, {} of {} episodes so far (drawn from its live tables)", run.episodes.len(), run.spec.run.schedule.total_episodes()));
+                gaps.push(format!(
+                    "{relative}: unfinished ({}), {} of {} episodes so far (drawn from its live tables)",
+                    unfinished_state(&run),
+                    run.episodes.len(),
+                    run.spec.run.schedule.total_episodes()
+                ));
             }
         } else if !run.missing.is_empty() {
             gaps.push(format!("{relative}: missing {}", run.missing.join(", ")));
@@ -244,6 +249,14 @@ fn read_runs(folder: &Path, alpha: f64) -> anyhow::Result<(Vec<Run>, Vec<String>
         runs.push(run);
     }
     Ok((runs, gaps))
+}
+
+/// How an unfinished run stands: still running, or interrupted with a checkpoint to resume.
+fn unfinished_state(run: &Run) -> &'static str {
+    match run.manifest.status {
+        crate::sweep::RunStatus::Interrupted => "interrupted, checkpointed",
+        _ => "running",
+    }
 }
 
 /// One row of `updates-smoothed.{csv,parquet}`: every `stride`-th update, its losses smoothed
@@ -703,7 +716,7 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
     if !folder.join("summary.parquet").exists() || running > 0 {
         // A sweep writes its summary when it ends; one still running has none yet, or an old one.
         crate::sweep::write_summary(folder)?;
-        warnings.push(format!("{}: {running} run(s) still running; the summary and figures show their records so far", folder.display()));
+        warnings.push(format!("{}: {running} run(s) unfinished; the summary and figures show their records so far", folder.display()));
     }
     let out = folder.join("figures");
     std::fs::create_dir_all(&out)?;
@@ -734,13 +747,13 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
         let unfinished: Vec<String> = group
             .iter()
             .filter(|r| r.manifest.status.is_unfinished())
-            .map(|r| format!("seed {} at {}/{}", r.spec.seed, r.episodes.len(), r.spec.run.schedule.total_episodes()))
+            .map(|r| format!("seed {} at {}/{}, {}", r.spec.seed, r.episodes.len(), r.spec.run.schedule.total_episodes(), unfinished_state(r)))
             .collect();
         let title = format!(
             "{}{task}, {method}{demo_label}{}{}{}",
             paper_figure(*method, *task).map(|n| format!("Paper Figure {n}: ")).unwrap_or_default(),
             backend_label(&backends(group.iter().copied())),
-            if unfinished.is_empty() { String::new() } else { format!(" — STILL RUNNING: {}", unfinished.join(", ")) },
+            if unfinished.is_empty() { String::new() } else { format!(" — UNFINISHED: {}", unfinished.join("; ")) },
             if missing.is_empty() { String::new() } else { format!(" — missing: {}", missing.join(", ")) }
         );
         render!(files, out, stem, (1400, 1000), |root| draw_training(&root, &title, group, options.ema_alpha));
@@ -995,9 +1008,9 @@ Share of successful episodes in each phase and over the last 100 episodes: mean 
         let unfinished: Vec<String> = runs
             .iter()
             .filter(|r| Ok(r.spec.task) == task.parse::<Task>() && r.spec.method.name() == method && r.manifest.status.is_unfinished())
-            .map(|r| format!("seed {} at {}/{}", r.spec.seed, r.episodes.len(), r.spec.run.schedule.total_episodes()))
+            .map(|r| format!("seed {} at {}/{}, {}", r.spec.seed, r.episodes.len(), r.spec.run.schedule.total_episodes(), unfinished_state(r)))
             .collect();
-        let seeds = if unfinished.is_empty() { rows.len().to_string() } else { format!("{} (**still running**: {})", rows.len(), unfinished.join(", ")) };
+        let seeds = if unfinished.is_empty() { rows.len().to_string() } else { format!("{} (**unfinished**: {})", rows.len(), unfinished.join("; ")) };
         out += &format!("| {task} | {method} | {seeds} | {} | {} | {} | {} | {} | {physics} |
 ", cells[0], cells[1], cells[2], cells[3], paper.unwrap_or_else(|| "–".into()));
     }

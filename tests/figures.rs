@@ -142,11 +142,11 @@ fn figures_of_a_sweep() {
     let out = figures(&folder);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    assert!(stderr.contains("gap: microwave/three-phase/seed-1: still running, 2 of 3 episodes so far"), "{stderr}");
+    assert!(stderr.contains("gap: microwave/three-phase/seed-1: unfinished (running), 2 of 3 episodes so far"), "{stderr}");
     let svg = std::fs::read_to_string(folder.join("figures/figure-5-microwave-three-phase.svg")).unwrap();
-    assert!(svg.contains("STILL RUNNING: seed 1 at 2/3"), "the figure marks the unfinished run");
+    assert!(svg.contains("UNFINISHED: seed 1 at 2/3, running"), "the figure marks the unfinished run");
     let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
-    assert!(report.contains("| microwave | three-phase | 3 (**still running**: seed 1 at 2/3) |"), "the report's table marks it: {report}");
+    assert!(report.contains("| microwave | three-phase | 3 (**unfinished**: seed 1 at 2/3, running) |"), "the report's table marks it: {report}");
     let summary = std::fs::read_to_string(folder.join("summary.csv")).unwrap();
     assert!(summary.lines().any(|l| l.starts_with("microwave,three-phase,1,running,2,")), "{summary}");
     std::fs::write(&manifest_path, manifest).unwrap();
