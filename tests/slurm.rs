@@ -60,6 +60,15 @@ fn wait_for(conf: &str, job: &str, limit: Duration) {
     }
 }
 
+/// Waits until the run in `run_dir` has `episodes` rows in its live episode table.
+fn wait_for_episodes(conf: &str, run_dir: &Path, episodes: usize) {
+    let started = Instant::now();
+    while std::fs::read_to_string(run_dir.join("episodes.csv")).map_or(0, |t| t.lines().count()) < 1 + episodes {
+        assert!(started.elapsed() < Duration::from_secs(600), "the array did not start in time: {}", slurm(conf, "squeue", &[]));
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("kitchen-sac-slurm-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -142,11 +151,7 @@ phases = [{ episodes = 4, expert_ratio = 0.5 }, { episodes = 4, expert_ratio = 0
     let out = dir.join("long-sharded");
     let job = submit(&conf, &long, &out, 2, &logs);
     let run_dir = out.join("long/microwave/three-phase/seed-1");
-    let started = Instant::now();
-    while std::fs::read_to_string(run_dir.join("episodes.csv")).map_or(0, |t| t.lines().count()) < 1 + 6 {
-        assert!(started.elapsed() < Duration::from_secs(600), "the array did not start in time: {}", slurm(&conf, "squeue", &[]));
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_episodes(&conf, &run_dir, 6);
     slurm(&conf, "scancel", &[&job]);
     wait_for(&conf, &job, Duration::from_secs(120));
     let manifest = std::fs::read_to_string(run_dir.join("manifest.json")).unwrap();
@@ -166,11 +171,7 @@ phases = [{ episodes = 4, expert_ratio = 0.5 }, { episodes = 4, expert_ratio = 0
     let out = dir.join("limit-sharded");
     let job = submit(&conf, &long, &out, 2, &logs);
     let run_dir = out.join("long/microwave/three-phase/seed-1");
-    let started = Instant::now();
-    while std::fs::read_to_string(run_dir.join("episodes.csv")).map_or(0, |t| t.lines().count()) < 1 + 6 {
-        assert!(started.elapsed() < Duration::from_secs(600), "the array did not start in time: {}", slurm(&conf, "squeue", &[]));
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_episodes(&conf, &run_dir, 6);
     // Shard 0 runs the microwave (the grid's first run).
     slurm(&conf, "scancel", &["--batch", "--signal=USR1", &format!("{job}_0")]);
     wait_for(&conf, &job, Duration::from_secs(600));
