@@ -155,9 +155,26 @@ impl AdamStep {
 
 #[inline(always)]
 fn adam_element(step: &AdamStep, p: &mut f32, m: &mut f32, v: &mut f32, g: f32) {
-    *m = step.beta1 * *m + (1.0 - step.beta1) * g;
-    *v = step.beta2 * *v + (1.0 - step.beta2) * g * g;
+    *m = flush_subnormal(step.beta1 * *m + (1.0 - step.beta1) * g);
+    *v = flush_subnormal(step.beta2 * *v + (1.0 - step.beta2) * g * g);
     *p -= step.step_size * *m / ((*v / step.bias_correction2).sqrt() + step.eps);
+}
+
+/// Zero for a subnormal `x`, else `x`. The moments of a unit whose gradient has stopped (a dead
+/// ReLU) decay geometrically into f32's subnormal range, and x86 cores take a microcode assist
+/// for each operation on a subnormal, ~100× the normal cost: after 270 episodes of a kitchen run
+/// this kernel took 71 % of the run's time (`perf`), the run a quarter of its fresh speed.
+/// A flushed moment moves next to nothing: a subnormal m (< 2⁻¹²⁶) moves its parameter by
+/// less than step·2⁻¹²⁶/ε (≈ 10⁻³⁴ at the paper's learning rate 10⁻⁴, ε = 10⁻⁸), and a
+/// subnormal v adds less than 2⁻⁶³ to √v̂ + ε once v̂ ≈ v, below half an ulp of ε (2⁻⁵¹).
+/// Branch-free (a compare and a select), so the loops still vectorise.
+#[inline(always)]
+fn flush_subnormal(x: f32) -> f32 {
+    if x.abs() < f32::MIN_POSITIVE {
+        0.0
+    } else {
+        x
+    }
 }
 
 // Division and square root per element: worth the wider registers.
@@ -267,6 +284,30 @@ mod tests {
         assert_eq!(out.to_vec1::<f32>().unwrap(), vec![2.0, 4.0, 6.0, 8.0]);
         let view = out.narrow(0, 0, 4).unwrap();
         assert!(apply("alias", &out, &[&view], |_, _| Ok(())).is_err());
+    }
+
+    #[test]
+    fn adam_flushes_subnormal_moments_and_leaves_normal_ones_to_the_formula() {
+        let step = AdamStep { step_size: 1e-4, bias_correction2: 1.0, beta1: 0.9, beta2: 0.999, eps: 1e-8 };
+        // A unit whose gradient stopped: both moments cross into the subnormal range.
+        let (p0, m0, v0) = (0.5f32, 1.2e-38f32, 1.176e-38f32);
+        assert!((step.beta1 * m0).is_subnormal() && (step.beta2 * v0).is_subnormal());
+        let mut state = [p0, m0, v0];
+        step.apply(&mut state, &[0.0], None).unwrap();
+        assert_eq!(state[1..], [0.0, 0.0], "subnormal moments are flushed");
+        assert_eq!(state[0].to_bits(), (p0 - step.step_size * (step.beta1 * m0) / ((step.beta2 * v0).sqrt() + step.eps)).to_bits(), "the flush moved nothing");
+        // Normal values: exactly PyTorch's formula, mirrored or not.
+        let (p, m, v, g) = ([0.3f32, -1.5, 2e-3], [1e-3f32, -2e-5, 0.2], [1e-6f32, 3e-9, 4e-2], [0.25f32, -1e-3, 7.0]);
+        let mut state: Vec<f32> = p.iter().chain(&m).chain(&v).copied().collect();
+        let mut mirror = vec![bf16::ZERO; 3];
+        step.apply(&mut state, &g, Some(&mut mirror)).unwrap();
+        for i in 0..3 {
+            let m = step.beta1 * m[i] + (1.0 - step.beta1) * g[i];
+            let v = step.beta2 * v[i] + (1.0 - step.beta2) * g[i] * g[i];
+            let p = p[i] - step.step_size * m / ((v / step.bias_correction2).sqrt() + step.eps);
+            assert_eq!([state[i], state[3 + i], state[6 + i]].map(f32::to_bits), [p, m, v].map(f32::to_bits), "element {i}");
+            assert_eq!(mirror[i], bf16_of(p));
+        }
     }
 
     #[test]
