@@ -101,6 +101,16 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Rerun the first episodes of a run folder from its config.json and compare the records
+    /// with the folder's tables, bit for bit (exit status 1 if any value differs).
+    Verify {
+        /// A run folder, e.g. results/results/microwave/three-phase/seed-0.
+        run_dir: PathBuf,
+        /// Episodes to rerun (all the folder has, if fewer). The default passes the paper
+        /// configuration's warm-up, so updates are compared too; it takes minutes.
+        #[arg(long, default_value_t = kitchen_sac::verify::DEFAULT_EPISODES)]
+        episodes: usize,
+    },
     /// Render an episode headless (MuJoCo's renderer on EGL) into PNG frames and an animated
     /// GIF: a run's saved policy, or the scripted expert with --expert.
     Render {
@@ -406,6 +416,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 println!("wrote {}", file.display());
             }
             Ok(ExitCode::SUCCESS)
+        }
+        Command::Verify { run_dir, episodes } => {
+            let verification = kitchen_sac::verify::verify_run(&run_dir, episodes, &kitchen_sac::demos::source::Cache::default_location())?;
+            print!("{}", kitchen_sac::verify::format_verification(&verification));
+            Ok(if verification.reproduced() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
         }
         Command::Figures { folder, ema_alpha, resamples, no_snapshots } => {
             anyhow::ensure!(ema_alpha > 0.0 && ema_alpha <= 1.0, "--ema-alpha {ema_alpha}: expected a value in (0, 1]");

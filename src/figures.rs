@@ -88,7 +88,7 @@ pub fn paper_figure(method: Method, task: Task) -> Option<u32> {
 }
 
 /// One update record: (update, episode, critic 1 loss, critic 2 loss, actor loss).
-type UpdateRow = (usize, usize, f64, f64, f64);
+pub(crate) type UpdateRow = (usize, usize, f64, f64, f64);
 
 /// Update rows kept per run for plotting. A full-length run has millions of updates; each
 /// loss is smoothed over all of them as it is read, and only every k-th smoothed row is kept,
@@ -221,8 +221,8 @@ fn read_runs(folder: &Path, alpha: f64) -> anyhow::Result<(Vec<Run>, Vec<String>
                 let int = |name: &str| -> anyhow::Result<Vec<usize>> { Ok(column(&frame, name, DataType::Int64)?.i64()?.into_no_null_iter().map(|v| v as usize).collect()) };
                 let float = |name: &str| -> anyhow::Result<Vec<f64>> { Ok(column(&frame, name, DataType::Float64)?.f64()?.into_no_null_iter().collect()) };
                 let (u, e, c1, c2, a) = (int("update")?, int("episode")?, float("critic_1_loss")?, float("critic_2_loss")?, float("actor_loss")?);
-                let (c1, c2, a) = (ema(&c1, alpha), ema(&c2, alpha), ema(&a, alpha));
-                run.updates = (0..u.len()).step_by(update_stride).map(|i| (u[i], e[i], c1[i], c2[i], a[i])).collect();
+                let rows: Vec<UpdateRow> = (0..u.len()).map(|i| (u[i], e[i], c1[i], c2[i], a[i])).collect();
+                run.updates = smooth_updates(&rows, alpha, update_stride);
                 // What the loss panels draw, small enough to commit with a run's results.
                 write_smoothed_updates(dir, &run.updates, alpha, update_stride)?;
             }
@@ -274,12 +274,24 @@ struct SmoothedUpdate {
 
 const SMOOTHED_COLUMNS: [&str; 7] = ["update", "episode", "critic_1_loss", "critic_2_loss", "actor_loss", "ema_alpha", "stride"];
 
-fn write_smoothed_updates(dir: &Path, rows: &[UpdateRow], alpha: f64, stride: usize) -> anyhow::Result<()> {
+/// Every `stride`-th of `rows`, each loss smoothed (EMA of factor `alpha`) over all of them.
+pub(crate) fn smooth_updates(rows: &[UpdateRow], alpha: f64, stride: usize) -> Vec<UpdateRow> {
+    let loss = |pick: fn(&UpdateRow) -> f64| ema(&rows.iter().map(pick).collect::<Vec<_>>(), alpha);
+    let (c1, c2, a) = (loss(|r| r.2), loss(|r| r.3), loss(|r| r.4));
+    (0..rows.len()).step_by(stride).map(|i| (rows[i].0, rows[i].1, c1[i], c2[i], a[i])).collect()
+}
+
+/// The `updates-smoothed` table of smoothed rows.
+pub(crate) fn smoothed_updates_frame(rows: &[UpdateRow], alpha: f64, stride: usize) -> polars::prelude::PolarsResult<polars::prelude::DataFrame> {
     let records: Vec<SmoothedUpdate> = rows
         .iter()
         .map(|&(update, episode, critic_1_loss, critic_2_loss, actor_loss)| SmoothedUpdate { update, episode, critic_1_loss, critic_2_loss, actor_loss, ema_alpha: alpha, stride })
         .collect();
-    crate::metrics::write_table(&mut crate::metrics::records_frame(&records, &SMOOTHED_COLUMNS)?, dir, "updates-smoothed")?;
+    crate::metrics::records_frame(&records, &SMOOTHED_COLUMNS)
+}
+
+fn write_smoothed_updates(dir: &Path, rows: &[UpdateRow], alpha: f64, stride: usize) -> anyhow::Result<()> {
+    crate::metrics::write_table(&mut smoothed_updates_frame(rows, alpha, stride)?, dir, "updates-smoothed")?;
     Ok(())
 }
 

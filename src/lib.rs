@@ -19,6 +19,7 @@
 //! - [`sweep`]: the grid's runs in parallel, their files, resume and shards;
 //! - [`metrics`]: records as CSV and Parquet tables, and the sweep summary;
 //! - [`evaluate`]: a run's saved policy on fresh seeds, with bootstrap intervals;
+//! - [`verify`]: a run folder's first episodes rerun and compared with its records, bit for bit;
 //! - [`video`]: rendered episodes (saved policy or scripted expert) as PNG frames and GIFs;
 //! - [`figures`]: a sweep's figures and `REPORT.md`;
 //! - [`stats`]: smoothing, bootstrap intervals and the interquartile mean, for figures and reports;
@@ -44,5 +45,6 @@ pub mod run;
 pub mod schedule;
 pub mod sim;
 pub mod stats;
+pub mod verify;
 pub mod video;
 pub mod sweep;

@@ -265,7 +265,8 @@ pub fn read_config(run_dir: &Path) -> anyhow::Result<RunSpec> {
     serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: not a run configuration: {e}", path.display()))
 }
 
-fn read_manifest(dir: &Path) -> Option<Manifest> {
+/// A run folder's manifest, if it has a readable one.
+pub fn read_manifest(dir: &Path) -> Option<Manifest> {
     let text = std::fs::read_to_string(dir.join(MANIFEST)).ok()?;
     serde_json::from_str(&text).ok()
 }
@@ -280,7 +281,7 @@ fn now() -> String {
 }
 
 /// The commit the binary was built from (`KITCHEN_SAC_GIT_COMMIT` at build time).
-fn git_commit() -> String {
+pub fn git_commit() -> String {
     option_env!("KITCHEN_SAC_GIT_COMMIT").unwrap_or("unknown").to_string()
 }
 
@@ -896,9 +897,9 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
     Ok((manifest, steps_here))
 }
 
-static EPISODE_COLUMNS: [&str; 9] = ["episode", "episode_return", "success", "length", "phase", "expert_ratio", "env_steps", "updates", "wall_seconds"];
-static UPDATE_COLUMNS: [&str; 9] = ["update", "episode", "env_steps", "critic_1_loss", "critic_2_loss", "actor_loss", "alpha", "entropy", "mean_q"];
-static EVALUATION_COLUMNS: [&str; 5] = ["after_episode", "env_steps", "episodes", "mean_return", "success_rate"];
+pub(crate) static EPISODE_COLUMNS: [&str; 9] = ["episode", "episode_return", "success", "length", "phase", "expert_ratio", "env_steps", "updates", "wall_seconds"];
+pub(crate) static UPDATE_COLUMNS: [&str; 9] = ["update", "episode", "env_steps", "critic_1_loss", "critic_2_loss", "actor_loss", "alpha", "entropy", "mean_q"];
+pub(crate) static EVALUATION_COLUMNS: [&str; 5] = ["after_episode", "env_steps", "episodes", "mean_return", "success_rate"];
 
 fn write_records(dir: &Path, sink: &MemorySink) -> anyhow::Result<()> {
     write_table(&mut records_frame(&sink.episodes, &EPISODE_COLUMNS)?, dir, "episodes")?;
