@@ -456,6 +456,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Run { config, task, method, seed, out, fresh, set } => {
             let mut experiment = kitchen_sac::experiment::Experiment::load_with(&config, &set)?;
             let before = experiment.runs.len();
+            let grid = kitchen_sac::sweep::Grid::of(&experiment);
             experiment.runs.retain(|r| r.task == task && r.method == method && r.seed == seed);
             anyhow::ensure!(
                 !experiment.runs.is_empty(),
@@ -464,6 +465,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             );
             let mut options = kitchen_sac::sweep::SweepOptions::new(out);
             options.jobs = 1;
+            options.grid = Some(grid);
             options.fresh = fresh;
             sweep_and_report(&experiment, &options)
         }

@@ -251,6 +251,31 @@ fn read_runs(folder: &Path, alpha: f64) -> anyhow::Result<(Vec<Run>, Vec<String>
     Ok((runs, gaps))
 }
 
+/// Whether `run` is the grid's run `planned`.
+fn in_grid_run(run: &Run, planned: &crate::sweep::GridRun) -> bool {
+    run.spec.task == planned.task && run.spec.method.name() == planned.method && run.spec.seed == planned.seed
+}
+
+/// How the runs stand: done, unfinished, ended badly, not started (with a grid).
+fn status_section(runs: &[Run], grid: Option<&crate::sweep::Grid>) -> String {
+    use crate::sweep::RunStatus;
+    let count = |pick: fn(RunStatus) -> bool| runs.iter().filter(|r| pick(r.manifest.status)).count();
+    let (done, unfinished, bad) = (count(|s| s == RunStatus::Done), count(RunStatus::is_unfinished), count(|s| matches!(s, RunStatus::Diverged | RunStatus::Failed)));
+    let mut out = "## Status\n\n".to_string();
+    match grid {
+        Some(grid) => {
+            let not_started = grid.runs.iter().filter(|g| !runs.iter().any(|r| in_grid_run(r, g))).count();
+            out += &format!(
+                "The grid of `{}` (from the folder's `grid.json`) has {} runs: {done} done, {unfinished} unfinished (running or interrupted), {bad} diverged or failed, {not_started} not started.\n\n",
+                grid.experiment.display(),
+                grid.runs.len()
+            );
+        }
+        None => out += &format!("{} runs in the folder (it has no `grid.json`, so runs not started are not known): {done} done, {unfinished} unfinished, {bad} diverged or failed.\n\n", runs.len()),
+    }
+    out
+}
+
 /// How an unfinished run stands: still running, or interrupted with a checkpoint to resume.
 fn unfinished_state(run: &Run) -> &'static str {
     match run.manifest.status {
@@ -722,7 +747,11 @@ where
 /// `figures/`).
 pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<FiguresReport> {
     register_font();
-    let (runs, gaps) = read_runs(folder, options.ema_alpha)?;
+    let (runs, mut gaps) = read_runs(folder, options.ema_alpha)?;
+    let grid = crate::sweep::read_grid(folder);
+    for planned in grid.iter().flat_map(|g| &g.runs).filter(|g| !runs.iter().any(|r| in_grid_run(r, g))) {
+        gaps.push(format!("{}/{}/seed-{}: not started ({} episodes planned)", planned.task.slug(), planned.method, planned.seed, planned.episodes));
+    }
     let mut warnings = Vec::new();
     let running = runs.iter().filter(|r| r.manifest.status.is_unfinished()).count();
     if !folder.join("summary.parquet").exists() || running > 0 {
@@ -806,7 +835,7 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
             }
         }
     }
-    let report = report(folder, &runs, &gaps, &training, &comparisons, &snapshots, options)?;
+    let report = report(folder, &runs, grid.as_ref(), &gaps, &training, &comparisons, &snapshots, options)?;
     let report_path = folder.join("REPORT.md");
     crate::atomic_file::write_atomically(&report_path, |w| std::io::Write::write_all(w, report.as_bytes()))?;
     files.push(report_path);
@@ -940,9 +969,11 @@ fn cell(values: &[f64], resamples: usize) -> String {
     format!("{m:.2} [{lo:.2}, {hi:.2}]")
 }
 
+#[allow(clippy::too_many_arguments)]
 fn report(
     folder: &Path,
     runs: &[Run],
+    grid: Option<&crate::sweep::Grid>,
     gaps: &[String],
     training: &[(Task, Method, String)],
     comparisons: &[(Task, String)],
@@ -970,6 +1001,7 @@ Actor-Critic* (code <https://github.com/keivalya/arm-manipulation-behavior-cloni
         if commits.len() == 1 { "" } else { "s" },
         commits.iter().map(|(c, n)| format!("`{c}` ({n} run{})", if *n == 1 { "" } else { "s" })).collect::<Vec<_>>().join(", ")
     );
+    out += &status_section(runs, grid);
     out += &backend_section(runs);
     let mut sources: Vec<String> = runs
         .iter()
@@ -1001,6 +1033,7 @@ Share of successful episodes in each phase and over the last 100 episodes: mean 
 |---|---|---|---|---|---|---|---|---|
 ";
     let mut keys: Vec<(String, String)> = tasks.iter().cloned().zip(methods.iter().cloned()).collect();
+    keys.extend(grid.iter().flat_map(|g| &g.runs).map(|g| (g.task.name().to_string(), g.method.clone())));
     keys.sort();
     keys.dedup();
     for (task, method) in &keys {
@@ -1022,7 +1055,16 @@ Share of successful episodes in each phase and over the last 100 episodes: mean 
             .filter(|r| Ok(r.spec.task) == task.parse::<Task>() && r.spec.method.name() == method && r.manifest.status.is_unfinished())
             .map(|r| format!("seed {} at {}/{}, {}", r.spec.seed, r.episodes.len(), r.spec.run.schedule.total_episodes(), unfinished_state(r)))
             .collect();
-        let seeds = if unfinished.is_empty() { rows.len().to_string() } else { format!("{} (**unfinished**: {})", rows.len(), unfinished.join("; ")) };
+        let planned = grid.map(|g| g.runs.iter().filter(|p| p.task.name() == task.as_str() && p.method == *method).count());
+        let mut seeds = match planned {
+            Some(planned) => format!("{} of {planned}", rows.len()),
+            None => rows.len().to_string(),
+        };
+        if rows.is_empty() {
+            seeds += " (not started)";
+        } else if !unfinished.is_empty() {
+            seeds += &format!(" (**unfinished**: {})", unfinished.join("; "));
+        }
         out += &format!("| {task} | {method} | {seeds} | {} | {} | {} | {} | {} | {physics} |
 ", cells[0], cells[1], cells[2], cells[3], paper.unwrap_or_else(|| "–".into()));
     }

@@ -17,6 +17,9 @@
 //! - A run that fails is recorded and the sweep goes on; the caller exits non-zero.
 //! - `--shard I/N` takes every N-th run of the grid from I, into the same layout, so shards on
 //!   several machines fill one folder; the summary reads whatever runs the folder holds.
+//! - `grid.json` in the sweep's folder lists the whole grid of the experiment the last `sweep` or `run`
+//!   on it was given (every shard's runs; [`Grid`]), so a reader of the folder knows which runs
+//!   have not started (`run`, one run of a grid, records the whole grid too).
 //!
 //! Not for: parsing experiment files (see `crate::experiment`) or plotting.
 
@@ -44,6 +47,37 @@ use crate::run::{train_from, Checkpoint, EpisodeRecord, EvaluationRecord, Memory
 pub const MANIFEST: &str = "manifest.json";
 pub const CONFIG: &str = "config.json";
 pub const CHECKPOINT: &str = "checkpoint.bin";
+pub const GRID: &str = "grid.json";
+
+/// `grid.json`: the experiment file and every run of its grid, in the grid's order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Grid {
+    pub experiment: PathBuf,
+    pub runs: Vec<GridRun>,
+}
+
+/// One run of a [`Grid`]: its folder is `<task slug>/<method>/seed-<seed>`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GridRun {
+    pub task: Task,
+    pub method: String,
+    pub seed: u64,
+    pub episodes: usize,
+}
+
+impl Grid {
+    pub fn of(experiment: &Experiment) -> Grid {
+        Grid {
+            experiment: experiment.file.clone(),
+            runs: experiment.runs.iter().map(|r| GridRun { task: r.task, method: r.method.name().to_string(), seed: r.seed, episodes: r.run.schedule.total_episodes() }).collect(),
+        }
+    }
+}
+
+/// A sweep folder's `grid.json`, if it has a readable one.
+pub fn read_grid(folder: &Path) -> Option<Grid> {
+    serde_json::from_str(&std::fs::read_to_string(folder.join(GRID)).ok()?).ok()
+}
 
 /// How a run ended, or that it has not.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -125,6 +159,9 @@ pub struct SweepOptions {
     pub cache: Cache,
     /// Show live progress bars (a terminal) or print plain lines.
     pub progress_bars: bool,
+    /// The grid `grid.json` records; `None`: the experiment's (`run` passes the whole grid of
+    /// the experiment it takes one run from).
+    pub grid: Option<Grid>,
 }
 
 impl SweepOptions {
@@ -136,6 +173,7 @@ impl SweepOptions {
             out: out.into(),
             cache: Cache::default_location(),
             progress_bars: std::io::stderr().is_terminal(),
+            grid: None,
         }
     }
 }
@@ -574,6 +612,7 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
     let started = Instant::now();
     let folder = options.out.join(&experiment.name);
     std::fs::create_dir_all(&folder).map_err(|e| anyhow::anyhow!("{}: {e}", folder.display()))?;
+    write_json(&folder.join(GRID), options.grid.as_ref().unwrap_or(&Grid::of(experiment)))?;
     let runs = selected_runs(experiment, options);
     if !options.fresh {
         refuse_changed_configurations(&folder, &runs)?;

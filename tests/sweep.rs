@@ -87,6 +87,32 @@ fn two_shards_make_exactly_the_unsharded_sweep() {
 }
 
 #[test]
+fn the_report_names_the_runs_of_the_grid_that_have_not_started() {
+    let dir = scratch("grid");
+    let out = dir.join("results");
+    run_ok(sweep_command(&dir, TINY, &["--out", out.to_str().unwrap(), "--shard", "0/2"]));
+    let grid: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("tiny/grid.json")).unwrap()).unwrap();
+    assert_eq!(grid["runs"].as_array().unwrap().len(), 8, "the whole grid, not the shard's 4: {grid}");
+    assert_eq!(grid["runs"][0], serde_json::json!({"task": "microwave", "method": "sac", "seed": 0, "episodes": 2}));
+
+    let figures = Command::new(BIN).arg("figures").arg(out.join("tiny")).arg("--no-snapshots").output().unwrap();
+    assert!(figures.status.success(), "{}", String::from_utf8_lossy(&figures.stderr));
+    let report = std::fs::read_to_string(out.join("tiny/REPORT.md")).unwrap();
+    assert!(report.contains("has 8 runs: 4 done, 0 unfinished (running or interrupted), 0 diverged or failed, 4 not started"), "{report}");
+    // Shard 0/2 takes runs 0, 2, 4, 6 of the grid (seed, then task, then method): the sac runs.
+    assert!(report.contains("- microwave/three-phase/seed-0: not started (2 episodes planned)"), "{report}");
+    assert!(report.contains("| microwave | sac | 2 of 2 |"), "{report}");
+    assert!(report.contains("| microwave | three-phase | 0 of 2 (not started) | – | – | – | – |"), "{report}");
+
+    // One run of the grid records the whole grid as well.
+    let file = dir.join("experiment.toml");
+    let single = Command::new(BIN).args(["run", file.to_str().unwrap(), "--task", "slide cabinet", "--method", "sac", "--seed", "1", "--out"]).arg(dir.join("one")).env("KITCHEN_SAC_CACHE", dir.join("cache")).output().unwrap();
+    assert!(single.status.success(), "{}", String::from_utf8_lossy(&single.stderr));
+    let grid: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("one/tiny/grid.json")).unwrap()).unwrap();
+    assert_eq!(grid["runs"].as_array().unwrap().len(), 8, "{grid}");
+}
+
+#[test]
 fn a_killed_sweep_resumes_to_the_same_records() {
     let reference = scratch("uninterrupted");
     run_ok(sweep_command(&reference, TINY, &["--out", reference.join("results").to_str().unwrap(), "--jobs", "1"]));
