@@ -282,6 +282,14 @@ enum BenchCommand {
         /// Arithmetic of the matrix products.
         #[arg(long, value_enum, default_value = "f32")]
         precision: PrecisionArg,
+        /// Time a real run instead: episodes of the unfinished run in this folder, continued
+        /// from its checkpoint (its networks, optimiser state, buffer and configuration) on one
+        /// thread. The folder is only read.
+        #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["steps", "layouts", "precision"])]
+        from: Option<PathBuf>,
+        /// Episodes to time with --from.
+        #[arg(long, default_value_t = 1, requires = "from")]
+        episodes: usize,
     },
     /// The scripted expert's success rate and mean length per task and preset.
     Expert {
@@ -513,7 +521,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Bench { command: BenchCommand::Train { steps, layouts, precision } } => {
+        Command::Bench { command: BenchCommand::Train { from: Some(run_dir), episodes, .. } } => {
+            anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
+            eprintln!("{}; timing {episodes} episode(s) of {}", kitchen_sac::sim::backend(), run_dir.display());
+            let (label, run) = bench::train::run_from_checkpoint(&run_dir, episodes)?;
+            print!("{}", bench::train::format_report(&[(label, vec![run])]));
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Bench { command: BenchCommand::Train { steps, layouts, precision, from: None, .. } } => {
             anyhow::ensure!(steps >= 2, "--steps must be at least 2");
             let sac = kitchen_sac::agent::SacConfig { precision: precision.precision(), ..kitchen_sac::agent::SacConfig::paper() };
             let kitchen = Arc::new(KitchenModel::load_default([0.0, 0.0, -1.0]).context("loading the kitchen model")?);

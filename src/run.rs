@@ -318,7 +318,8 @@ pub fn train_profiled<E: Environment>(
 ) -> Result<RunOutcome, RunError> {
     config.sac.validate().map_err(|e| RunError::Config(e.to_string()))?;
     config.schedule.validate("schedule").map_err(|e| RunError::Config(e.to_string()))?;
-    if config.schedule.uses_demonstrations() && demonstrations.is_empty() {
+    // A resumed run's demonstrations are in its saved buffer already.
+    if resume.is_none() && config.schedule.uses_demonstrations() && demonstrations.is_empty() {
         return Err(RunError::Config("the schedule samples demonstrations, but none were given".into()));
     }
     let start = Instant::now();

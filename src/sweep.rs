@@ -431,6 +431,13 @@ fn save_checkpoint(path: &Path, checkpoint: &Checkpoint<'_>, records: &SavingRec
     })
 }
 
+/// The training state in a run folder's checkpoint (networks, optimisers, buffer, random
+/// streams), without its records.
+pub fn read_checkpoint(run_dir: &Path) -> anyhow::Result<TrainState> {
+    let path = run_dir.join(CHECKPOINT);
+    load_checkpoint(&path).map(|(state, _)| state).map_err(|e| anyhow::anyhow!("{}: {e}: expected the checkpoint of an unfinished run", path.display()))
+}
+
 fn load_checkpoint(path: &Path) -> Result<(TrainState, SavedRecords), String> {
     let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
     let mut reader = std::io::BufReader::new(file);

@@ -347,6 +347,15 @@ fn stopped_by(signal: &str, name: &str) {
     let rows = std::fs::read_to_string(run_dir(&dir).join("episodes.csv")).unwrap().lines().count() - 1;
     assert_eq!(rows, episodes, "no episode after the checkpoint");
     assert!(!run_dir(&dir).join("episodes.parquet").exists(), "an unfinished run has only its live tables");
+    if signal == "-TERM" {
+        // `bench train --from` times the unfinished run from its checkpoint and only reads the
+        // folder: the resume below still gives the uninterrupted records.
+        let bench = Command::new(BIN).args(["bench", "train", "--from"]).arg(run_dir(&dir)).args(["--episodes", "2"]).output().unwrap();
+        let text = String::from_utf8_lossy(&bench.stdout);
+        assert!(bench.status.success(), "{}", String::from_utf8_lossy(&bench.stderr));
+        assert!(text.contains(&format!("microwave / three-phase / seed 3, from its checkpoint after episode {episodes}")), "{text}");
+        assert!(text.contains("1 thread): ") && text.contains("updates/s") && text.contains("time per env step: physics"), "{text}");
+    }
 
     let log = run_ok(sweep_command(&dir, LONG_RUN, &["--out", dir.join("results").to_str().unwrap()]));
     assert!(log.contains(&format!("resuming from its checkpoint after episode {episodes}")), "{log}");

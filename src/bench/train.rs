@@ -12,7 +12,13 @@
 //! core side by side (a pool of one thread each, as a sweep gives them). The machine's total is
 //! the sum of the runs' rates. `scripts/bench_train_torch.py` times the same loop in PyTorch on
 //! Gymnasium-Robotics.
+//!
+//! Fresh networks are not the whole truth: late in a run, subnormal optimiser moments once made
+//! the update four times slower (see `agent::kernels::flush_subnormal`). `bench train --from
+//! RUN_DIR` ([`run_from_checkpoint`]) therefore also times episodes of a real run, continued
+//! from its checkpoint: its trained networks and optimiser state, its buffer, its schedule.
 
+use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -23,7 +29,7 @@ use crate::agent::SacConfig;
 use crate::buffer::{Mixing, Transition};
 use crate::env::kitchen::{KitchenConfig, KitchenEnv, KitchenModel, Preset, Task};
 use crate::env::Environment;
-use crate::run::{train_profiled, MemorySink, Profile, RunConfig, Stage};
+use crate::run::{train_profiled, EpisodeRecord, EvaluationRecord, MemorySink, Profile, RunConfig, RunOutcome, Sink, Stage, UpdateRecord};
 use crate::schedule::{Phase, Schedule};
 
 /// One run's measurement.
@@ -97,6 +103,49 @@ pub fn run_one(model: Arc<KitchenModel>, sac: &SacConfig, steps: usize, threads:
         // The first step finds no agent transition to sample beside the expert ones.
         anyhow::ensure!(sink.updates.len() + sac.updates_per_step >= steps * sac.updates_per_step, "only {} updates in {steps} steps", sink.updates.len());
         Ok(TrainBench { threads, env_steps: episode.env_steps, updates: sink.updates.len(), seconds, profile })
+    })
+}
+
+/// A resumed run's records, stopping it after `episodes` episodes.
+struct StopAfter {
+    records: MemorySink,
+    episodes: usize,
+}
+
+impl Sink for StopAfter {
+    fn episode(&mut self, record: &EpisodeRecord) {
+        self.records.episode(record);
+    }
+    fn update(&mut self, record: &UpdateRecord) {
+        self.records.update(record);
+    }
+    fn evaluation(&mut self, _: &EvaluationRecord) {}
+    fn finished(&mut self, _: &RunOutcome) {}
+    fn should_stop(&self) -> bool {
+        self.records.episodes.len() >= self.episodes
+    }
+}
+
+/// Times `episodes` training episodes of the unfinished run in `run_dir`, continued from its
+/// checkpoint on a pool of one thread (as a sweep with a run per core gives it), in memory:
+/// the folder is only read. Evaluations are left out (they are not training steps).
+pub fn run_from_checkpoint(run_dir: &Path, episodes: usize) -> anyhow::Result<(String, TrainBench)> {
+    let spec = crate::sweep::read_config(run_dir)?;
+    let state = crate::sweep::read_checkpoint(run_dir)?;
+    let label = format!("{}, from its checkpoint after episode {}", spec.label(), state.next_episode);
+    let model = Arc::new(KitchenModel::load_default(spec.env.gravity)?);
+    let mut env = KitchenEnv::with_model(model.clone(), spec.env.clone())?;
+    let mut eval_env = KitchenEnv::with_model(model, spec.env.clone())?;
+    let run = RunConfig { evaluate_every: 0, ..spec.run.clone() };
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+    pool.install(|| {
+        let mut profile = Profile::enabled();
+        let mut sink = StopAfter { records: MemorySink::default(), episodes };
+        let start = Instant::now();
+        train_profiled(&mut env, &mut eval_env, &[], &run, &mut sink, Some(state), &mut profile)?;
+        let seconds = start.elapsed().as_secs_f64();
+        let env_steps = sink.records.episodes.iter().map(|e| e.length).sum();
+        Ok((label, TrainBench { threads: 1, env_steps, updates: sink.records.updates.len(), seconds, profile }))
     })
 }
 
