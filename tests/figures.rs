@@ -100,12 +100,12 @@ fn figures_of_a_sweep() {
             let mean = |name: &str| seeds.iter().map(|r| r[col(name)].parse::<f64>().unwrap()).sum::<f64>() / 3.0;
             let line = report.lines().find(|l| l.starts_with(&format!("| {task} | {method} |"))).unwrap_or_else(|| panic!("{task} / {method} row"));
             let cells: Vec<&str> = line.split('|').map(str::trim).collect();
-            assert_eq!(cells[3], "3", "{line}");
+            assert_eq!(cells[3], "3 of 3", "the seeds run of the grid's: {line}");
             assert!(cells[4].starts_with(&format!("{:.2}", mean("phase_1"))), "{line}");
             assert!(cells[7].starts_with(&format!("{:.2}", mean("last_100"))), "{line}");
         }
     }
-    assert!(report.contains("| microwave | three-phase | 3 |") && report.contains("0.20 / 0.90 / 0.98 / 0.99"), "the paper's numbers sit beside ours");
+    assert!(report.contains("| microwave | three-phase | 3 of 3 |") && report.contains("0.20 / 0.90 / 0.98 / 0.99"), "the paper's numbers sit beside ours");
     for stem in &expected {
         assert!(report.contains(&format!("figures/{stem}.png")), "the report links {stem}");
     }
@@ -146,7 +146,7 @@ fn figures_of_a_sweep() {
     let svg = std::fs::read_to_string(folder.join("figures/figure-5-microwave-three-phase.svg")).unwrap();
     assert!(svg.contains("UNFINISHED: seed 1 at 2/3, running"), "the figure marks the unfinished run");
     let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
-    assert!(report.contains("| microwave | three-phase | 3 (**unfinished**: seed 1 at 2/3, running) |"), "the report's table marks it: {report}");
+    assert!(report.contains("| microwave | three-phase | 3 of 3 (**unfinished**: seed 1 at 2/3, running) |"), "the report's table marks it: {report}");
     let summary = std::fs::read_to_string(folder.join("summary.csv")).unwrap();
     assert!(summary.lines().any(|l| l.starts_with("microwave,three-phase,1,running,2,")), "{summary}");
     std::fs::write(&manifest_path, manifest).unwrap();
