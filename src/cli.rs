@@ -687,6 +687,9 @@ fn sweep_and_report(experiment: &kitchen_sac::experiment::Experiment, options: &
     for failure in &report.failed {
         eprintln!("failed: {failure}");
     }
+    for run in &report.busy {
+        eprintln!("not run here: {run}: another process on this folder is running it");
+    }
     if report.signalled {
         for run in &report.interrupted {
             eprintln!("interrupted: {run} (checkpointed)");

@@ -17,6 +17,10 @@
 //! - A run that fails is recorded and the sweep goes on; the caller exits non-zero.
 //! - `--shard I/N` takes every N-th run of the grid from I, into the same layout, so shards on
 //!   several machines fill one folder; the summary reads whatever runs the folder holds.
+//! - A run is locked while a process runs it (an advisory lock on
+//!   `<sweep>/.locks/<task>-<method>-seed-<k>.lock`, released when the process ends, however it
+//!   ends): a second sweep or `run` on the same folder skips that run and says so, rather than
+//!   writing the same files at once.
 //! - `grid.json` in the sweep's folder lists the whole grid of the experiment the last `sweep` or `run`
 //!   on it was given (every shard's runs; [`Grid`]), so a reader of the folder knows which runs
 //!   have not started (`run`, one run of a grid, records the whole grid too).
@@ -48,6 +52,20 @@ pub const MANIFEST: &str = "manifest.json";
 pub const CONFIG: &str = "config.json";
 pub const CHECKPOINT: &str = "checkpoint.bin";
 pub const GRID: &str = "grid.json";
+const LOCKS: &str = ".locks";
+
+/// Takes the run's lock in the sweep folder, or `None` if another process holds it.
+fn lock_run(folder: &Path, spec: &RunSpec) -> anyhow::Result<Option<std::fs::File>> {
+    let dir = folder.join(LOCKS);
+    std::fs::create_dir_all(&dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+    let path = dir.join(format!("{}-{}-seed-{}.lock", spec.task.slug(), spec.method.name(), spec.seed));
+    let file = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(&path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(Some(file)),
+        Err(std::fs::TryLockError::WouldBlock) => Ok(None),
+        Err(std::fs::TryLockError::Error(e)) => Err(anyhow::anyhow!("{}: {e}", path.display())),
+    }
+}
 
 /// `grid.json`: the experiment file and every run of its grid, in the grid's order.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -200,6 +218,8 @@ pub struct SweepReport {
     pub interrupted: Vec<String>,
     /// A SIGTERM or SIGINT came: some runs may not have started.
     pub signalled: bool,
+    /// Runs skipped because another process was running them.
+    pub busy: Vec<String>,
     pub env_steps: usize,
     pub wall_seconds: f64,
 }
@@ -664,8 +684,14 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
     let interrupted = Mutex::new(Vec::new());
     let env_steps = Mutex::new(0usize);
     let (next_run, ended_runs) = (AtomicUsize::new(0), AtomicUsize::new(0));
+    let busy = Mutex::new(Vec::new());
     let run_next = |index: usize| -> anyhow::Result<()> {
         let spec = todo[index];
+        let Some(_lock) = lock_run(&folder, spec)? else {
+            eprintln!("{}: being run by another process on this folder, skipped", spec.label());
+            busy.lock().expect("not poisoned").push(spec.label());
+            return Ok(());
+        };
         // The cores are shared among the runs still to end, so a grid smaller than the
         // machine (or its last runs) gets the spare cores.
         let threads = threads_per_run(cores, workers, todo.len() - ended_runs.load(Ordering::SeqCst));
@@ -733,14 +759,16 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
     overall.finish_and_clear();
     let summary = write_summary(&folder)?;
     eprint!("{}", format_summary(&summary));
+    let busy = busy.into_inner().expect("not poisoned");
     let not_started = if stop.load(Ordering::SeqCst) { todo.len().saturating_sub(next_run.load(Ordering::SeqCst)) } else { 0 };
     Ok(SweepReport {
         folder,
-        ran: todo.len() - not_started,
+        ran: todo.len() - not_started - busy.len(),
         skipped: skipped.len(),
         failed: failed.into_inner().expect("not poisoned"),
         interrupted: interrupted.into_inner().expect("not poisoned"),
         signalled: stop.load(Ordering::SeqCst),
+        busy,
         env_steps: env_steps.into_inner().expect("not poisoned"),
         wall_seconds: started.elapsed().as_secs_f64(),
     })

@@ -363,6 +363,44 @@ fn stopped_by(signal: &str, name: &str) {
 }
 
 #[test]
+fn a_run_another_process_is_running_is_skipped() {
+    let dir = scratch("locked");
+    let long = LONG_RUN.replace("{ episodes = 6, expert_ratio = 0.0 }", "{ episodes = 400, expert_ratio = 0.0 }");
+    let out = dir.join("results");
+    let mut first = sweep_command(&dir, &long, &["--out", out.to_str().unwrap()]).stderr(Stdio::null()).spawn().unwrap();
+    let episodes = out.join("long/microwave/three-phase/seed-3/episodes.csv");
+    let started = Instant::now();
+    while std::fs::read_to_string(&episodes).map_or(0, |t| t.lines().count()) < 2 {
+        assert!(started.elapsed() < Duration::from_secs(120), "no episodes in time");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // A second sweep on the folder leaves the run to the first and ends at once.
+    let second = run_ok(sweep_command(&dir, &long, &["--out", out.to_str().unwrap()]));
+    assert!(second.contains("microwave / three-phase / seed 3: being run by another process on this folder, skipped"), "{second}");
+    assert!(second.contains("0 runs ran") && second.contains("not run here: microwave / three-phase / seed 3"), "{second}");
+    assert!(first.try_wait().unwrap().is_none(), "the first sweep is still running");
+    assert!(Command::new("kill").args(["-TERM", &first.id().to_string()]).status().unwrap().success());
+    assert_eq!(first.wait().unwrap().code(), Some(75));
+    // Its lock went with it: the same command resumes the run.
+    let mut resumed = sweep_command(&dir, &long, &["--out", out.to_str().unwrap()]).stderr(Stdio::piped()).spawn().unwrap();
+    let started = Instant::now();
+    let mut log = String::new();
+    while !log.contains("resuming from its checkpoint") {
+        assert!(started.elapsed() < Duration::from_secs(60), "not resumed: {log}");
+        std::thread::sleep(Duration::from_millis(50));
+        // The log so far: stop the resumed sweep once it has said where it resumed.
+        if let Some(stderr) = resumed.stderr.as_mut() {
+            let mut chunk = [0u8; 4096];
+            if let Ok(n) = std::io::Read::read(stderr, &mut chunk) {
+                log.push_str(&String::from_utf8_lossy(&chunk[..n]));
+            }
+        }
+    }
+    resumed.kill().unwrap();
+    resumed.wait().unwrap();
+}
+
+#[test]
 fn sigterm_checkpoints_the_running_runs_and_exits_for_a_requeue() {
     stopped_by("-TERM", "sigterm");
 }
