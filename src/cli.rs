@@ -111,6 +111,15 @@ enum Command {
         #[arg(long, default_value_t = kitchen_sac::verify::DEFAULT_EPISODES)]
         episodes: usize,
     },
+    /// Look inside an unfinished run from its checkpoint: its critics' values and its policy's
+    /// actions on the demonstrations and on its own transitions, and a mini-batch's make-up.
+    Probe {
+        /// A run folder with a checkpoint (an unfinished run).
+        run_dir: PathBuf,
+        /// Rows drawn from each store.
+        #[arg(long, default_value_t = kitchen_sac::probe::DEFAULT_ROWS)]
+        rows: usize,
+    },
     /// Render an episode headless (MuJoCo's renderer on EGL) into PNG frames and an animated
     /// GIF: a run's saved policy, or the scripted expert with --expert.
     Render {
@@ -423,6 +432,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             for file in kitchen_sac::evaluate::write_evaluation(&evaluation, &out)? {
                 println!("wrote {}", file.display());
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Probe { run_dir, rows } => {
+            print!("{}", kitchen_sac::probe::format_probe(&kitchen_sac::probe::probe_run(&run_dir, rows)?));
             Ok(ExitCode::SUCCESS)
         }
         Command::Verify { run_dir, episodes } => {

@@ -20,6 +20,7 @@
 //! - [`metrics`]: records as CSV and Parquet tables, and the sweep summary;
 //! - [`evaluate`]: a run's saved policy on fresh seeds, with bootstrap intervals;
 //! - [`verify`]: a run folder's first episodes rerun and compared with its records, bit for bit;
+//! - [`probe`]: an unfinished run's checkpoint: its critics and policy on demonstrations and its own data;
 //! - [`video`]: rendered episodes (saved policy or scripted expert) as PNG frames and GIFs;
 //! - [`figures`]: a sweep's figures and `REPORT.md`;
 //! - [`stats`]: smoothing, bootstrap intervals and the interquartile mean, for figures and reports;
@@ -40,6 +41,7 @@ pub mod method;
 pub mod metrics;
 pub mod onednn;
 pub mod policy;
+pub mod probe;
 pub mod rollout;
 pub mod run;
 pub mod schedule;

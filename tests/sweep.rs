@@ -355,6 +355,15 @@ fn stopped_by(signal: &str, name: &str) {
         assert!(bench.status.success(), "{}", String::from_utf8_lossy(&bench.stderr));
         assert!(text.contains(&format!("microwave / three-phase / seed 3, from its checkpoint after episode {episodes}")), "{text}");
         assert!(text.contains("1 thread): ") && text.contains("updates/s") && text.contains("time per env step: physics"), "{text}");
+        // `probe` reads the same checkpoint: the buffer's make-up, a mini-batch of the phase,
+        // the critics on both stores.
+        let probe = Command::new(BIN).arg("probe").arg(run_dir(&dir)).args(["--rows", "16"]).output().unwrap();
+        let text = String::from_utf8_lossy(&probe.stdout);
+        assert!(probe.status.success(), "{}", String::from_utf8_lossy(&probe.stderr));
+        assert!(text.contains(&format!("microwave / three-phase / seed 3: its checkpoint after episode {episodes}")), "{text}");
+        assert!(text.contains("demonstration transitions") && text.contains("of 8 rows from the demonstrations"), "{text}");
+        let q_line = text.lines().find(|l| l.trim_start().starts_with("mean min Q(s, a)")).unwrap_or_else(|| panic!("{text}"));
+        assert_eq!(q_line.split_whitespace().filter(|w| w.parse::<f64>().is_ok()).count(), 2, "a value for each store: {q_line}");
     }
 
     let log = run_ok(sweep_command(&dir, LONG_RUN, &["--out", dir.join("results").to_str().unwrap()]));

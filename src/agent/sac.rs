@@ -277,6 +277,23 @@ impl Sac {
         self.actor.deterministic_action(&self.acting, obs)
     }
 
+    /// `min(Q1, Q2)(s, a)` of the online critics for each row of `observations` / `actions`
+    /// (row-major), without gradients: a diagnostic, on buffers of its own.
+    pub fn min_q(&self, observations: &[f32], actions: &[f32]) -> Result<Vec<f32>> {
+        let rows = observations.len() / self.obs_size;
+        if rows == 0 || observations.len() != rows * self.obs_size || actions.len() != rows * self.act_size {
+            candle_core::bail!("min_q: {} observation and {} action values for sizes {} and {}", observations.len(), actions.len(), self.obs_size, self.act_size);
+        }
+        let traces = [self.critic.q1.trace(rows, &self.device)?, self.critic.q2.trace(rows, &self.device)?];
+        let observations = Tensor::from_slice(observations, (rows, self.obs_size), &self.device)?;
+        let actions = Tensor::from_slice(actions, (rows, self.act_size), &self.device)?;
+        for trace in &traces {
+            set_critic_input(trace, &observations, &actions)?;
+        }
+        both(|| self.critic.q1.forward(&traces[0]), || self.critic.q2.forward(&traces[1]))?;
+        read("min q", &[traces[0].output(), traces[1].output()], |q| q[0].iter().zip(q[1]).map(|(&a, &b)| a.min(b)).collect())
+    }
+
     /// The paper's augmentation: `x + N(0, (scale · mean|x|)²)` with one std for the batch.
     fn augmented(&mut self, x: &[f32]) -> Vec<f32> {
         if self.config.augmentation_scale == 0.0 {
@@ -418,16 +435,7 @@ mod tests {
         let q_min = min_q_and_action_grad(&critic, &traces, 4, &d_actions).unwrap();
 
         // The same with autograd, weights as plain tensors.
-        let mlp = |m: &Mlp, x: &Tensor| -> Tensor {
-            let mut h = x.clone();
-            for (i, layer) in m.layers.iter().enumerate() {
-                h = h.matmul(layer.weight.value()).unwrap().broadcast_add(layer.bias.value()).unwrap();
-                if i + 1 < m.layers.len() {
-                    h = h.relu().unwrap();
-                }
-            }
-            h
-        };
+        let mlp = plain_forward;
         let input = Tensor::cat(&[&obs, actions.as_tensor()], 1).unwrap();
         let min = mlp(&critic.q1, &input).minimum(&mlp(&critic.q2, &input)).unwrap();
         let loss = (min.mean_all().unwrap() * -1.0).unwrap();
@@ -437,5 +445,33 @@ mod tests {
         assert!(diff < 1e-6, "action gradient differs by {diff}");
         let min: Vec<f32> = min.flatten_all().unwrap().to_vec1().unwrap();
         assert!(min.iter().zip(&q_min).all(|(a, b)| (a - b).abs() < 1e-6));
+    }
+
+    /// An MLP's forward pass with plain tensor operations (ReLU between layers).
+    fn plain_forward(m: &Mlp, x: &Tensor) -> Tensor {
+        let mut h = x.clone();
+        for (i, layer) in m.layers.iter().enumerate() {
+            h = h.matmul(layer.weight.value()).unwrap().broadcast_add(layer.bias.value()).unwrap();
+            if i + 1 < m.layers.len() {
+                h = h.relu().unwrap();
+            }
+        }
+        h
+    }
+
+    #[test]
+    fn min_q_is_the_twin_minimum_of_the_online_critics() {
+        let config = SacConfig { hidden: vec![6], precision: Precision::F32, ..SacConfig::paper() };
+        let agent = Sac::new(4, 2, config, 7).unwrap();
+        let obs: Vec<f32> = (0..20).map(|i| (i as f32 * 0.37).sin()).collect();
+        let actions: Vec<f32> = (0..10).map(|i| (i as f32 * 0.71).cos()).collect();
+        let q = agent.min_q(&obs, &actions).unwrap();
+        let device = Device::Cpu;
+        let input = Tensor::cat(&[&Tensor::from_slice(&obs, (5, 4), &device).unwrap(), &Tensor::from_slice(&actions, (5, 2), &device).unwrap()], 1).unwrap();
+        let (q1, q2) = (plain_forward(&agent.critic().q1, &input), plain_forward(&agent.critic().q2, &input));
+        let expected: Vec<f32> = q1.minimum(&q2).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        assert_eq!(q.len(), 5);
+        assert!(q.iter().zip(&expected).all(|(a, b)| (a - b).abs() < 1e-5), "{q:?} against {expected:?}");
+        assert!(agent.min_q(&obs[..19], &actions).is_err(), "a partial row is refused");
     }
 }
