@@ -119,6 +119,9 @@ fn row_stats(agent: &Sac, batch: &Batch, obs_size: usize, act_size: usize) -> an
     })
 }
 
+/// A line of the report: its name and how a store's statistics show in it.
+type StatLine = (&'static str, fn(&RowStats) -> String);
+
 /// The report `probe` prints.
 pub fn format_probe(p: &Probe) -> String {
     let mut out = format!(
@@ -134,7 +137,7 @@ pub fn format_probe(p: &Probe) -> String {
     out += &format!("  a mini-batch of this phase: {} of {} rows from the demonstrations\n", p.batch_expert_rows, p.batch_size);
     let column = |s: &Option<RowStats>, f: fn(&RowStats) -> String| s.as_ref().map_or("–".to_string(), f);
     out += &format!("  {:<44} {:>16} {:>16}\n", "rows drawn from", "demonstrations", "the agent's own");
-    let lines: [(&str, fn(&RowStats) -> String); 7] = [
+    let lines: [StatLine; 7] = [
         ("rows", |s| s.rows.to_string()),
         ("mean min Q(s, a), the rows' own actions", |s| format!("{:.3}", s.q_data)),
         ("mean min Q(s, π(s)), the policy's action", |s| format!("{:.3}", s.q_policy)),
