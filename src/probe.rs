@@ -62,12 +62,12 @@ pub struct Probe {
 pub fn probe_run(run_dir: &Path, rows: usize) -> anyhow::Result<Probe> {
     anyhow::ensure!(rows > 0, "--rows must be at least 1");
     let spec = crate::sweep::read_config(run_dir)?;
-    let state = crate::sweep::read_checkpoint(run_dir)?;
-    let buffer = &state.buffer;
+    let crate::run::TrainState { agent: saved, buffer, next_episode, env_steps, updates, .. } = crate::sweep::read_checkpoint(run_dir)?;
+    let buffer = &buffer;
     let mut agent = Sac::new(buffer.obs_size(), buffer.act_size(), spec.run.sac.clone(), spec.run.seed)?;
-    agent.restore(state.agent.clone())?;
+    agent.restore(saved)?;
     let schedule = &spec.run.schedule;
-    let phase = schedule.phase_of(state.next_episode).unwrap_or(schedule.phases.len().saturating_sub(1));
+    let phase = schedule.phase_of(next_episode).unwrap_or(schedule.phases.len().saturating_sub(1));
     let expert_ratio = schedule.phases.get(phase).map_or(0.0, |p| p.expert_ratio);
     let mut rng = ChaCha8Rng::seed_from_u64(0x009e_0be5);
     let batch_size = spec.run.sac.batch_size;
@@ -82,9 +82,9 @@ pub fn probe_run(run_dir: &Path, rows: usize) -> anyhow::Result<Probe> {
     let agent_rows = if buffer.agent_len() > 0 && buffer.mixing() == Mixing::Split { measure(0.0, &mut rng)? } else { None };
     Ok(Probe {
         label: spec.label(),
-        next_episode: state.next_episode,
-        env_steps: state.env_steps,
-        updates: state.updates,
+        next_episode,
+        env_steps,
+        updates,
         phase,
         expert_ratio,
         expert_transitions: buffer.expert_len(),
