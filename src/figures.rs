@@ -6,13 +6,23 @@
 //!   episode, critic 1, critic 2 and actor loss per update, each seed smoothed with pandas' EMA
 //!   (α = 0.3 by default), the mean over seeds drawn with the range over seeds shaded, phase
 //!   boundaries marked. File names say which paper figure a plot reproduces.
+//! - Critic-and-policy figures, one per (method, task): the mini-batches' mean min Q, the
+//!   policy's entropy and α per update, smoothed the same way, with the marks that tell a
+//!   reward-driven critic from one that only carries the entropy bonus (the entropy of uniform
+//!   actions, and with a fixed α their soft value where no reward comes).
 //! - Comparison figures, one per task: the success rate over the last 50 episodes against
 //!   episodes and against env steps, one line per method (mean over seeds) with a 95 % bootstrap
 //!   band across seeds.
 //! - A summary figure: final success (last 100 episodes) per method and task, interquartile mean
 //!   over seeds with 95 % stratified-bootstrap intervals (rliable's practice), and over all tasks.
 //! - `REPORT.md`: success per phase and over the last 100 episodes, mean and 95 % interval over
-//!   seeds, beside the paper's numbers, with the demonstrations' source and links to every figure.
+//!   seeds, beside the paper's numbers; mean Q and entropy per run and phase; the
+//!   demonstrations' source and links to every figure.
+//!
+//! It also writes each run's `updates-smoothed.{csv,parquet}` from its full update table (every
+//! k-th update; losses, α, entropy and mean Q each smoothed over every update), which committed
+//! results keep instead of the full table; older smoothed tables without α, entropy and mean Q
+//! still draw the loss panels.
 //!
 //! Every figure is written as PNG and SVG; text uses an embedded DejaVu Sans. A run whose files
 //! are missing is listed as a gap in the report and named on the figures it is missing from.
@@ -87,8 +97,42 @@ pub fn paper_figure(method: Method, task: Task) -> Option<u32> {
     }
 }
 
-/// One update record: (update, episode, critic 1 loss, critic 2 loss, actor loss).
-pub(crate) type UpdateRow = (usize, usize, f64, f64, f64);
+/// One update record as the figures draw it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct UpdateRow {
+    pub update: usize,
+    pub episode: usize,
+    pub critic_1_loss: f64,
+    pub critic_2_loss: f64,
+    pub actor_loss: f64,
+    /// `None` in a smoothed table written before these were kept: its run is left out of the
+    /// critic-and-policy figure.
+    pub critic_policy: Option<CriticPolicy>,
+}
+
+/// What the losses do not show: the temperature, the policy's entropy and the critics' values.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct CriticPolicy {
+    pub alpha: f64,
+    /// −mean log π(a|s) on the mini-batch, nats.
+    pub entropy: f64,
+    /// Mean of min(Q1, Q2) on the mini-batch's own actions.
+    pub mean_q: f64,
+}
+
+impl UpdateRow {
+    /// A row of a run's update table (the record `run::UpdateRecord` writes).
+    pub(crate) fn from_info(update: usize, episode: usize, info: &crate::agent::UpdateInfo) -> Self {
+        UpdateRow {
+            update,
+            episode,
+            critic_1_loss: info.critic_1_loss,
+            critic_2_loss: info.critic_2_loss,
+            actor_loss: info.actor_loss,
+            critic_policy: Some(CriticPolicy { alpha: info.alpha, entropy: info.entropy, mean_q: info.mean_q }),
+        }
+    }
+}
 
 /// Update rows kept per run for plotting. A full-length run has millions of updates; each
 /// loss is smoothed over all of them as it is read, and only every k-th smoothed row is kept,
@@ -218,10 +262,7 @@ fn read_runs(folder: &Path, alpha: f64) -> anyhow::Result<(Vec<Run>, Vec<String>
         }
         match read_table(dir, "updates") {
             Ok(frame) if frame.height() > 0 => {
-                let int = |name: &str| -> anyhow::Result<Vec<usize>> { Ok(column(&frame, name, DataType::Int64)?.i64()?.into_no_null_iter().map(|v| v as usize).collect()) };
-                let float = |name: &str| -> anyhow::Result<Vec<f64>> { Ok(column(&frame, name, DataType::Float64)?.f64()?.into_no_null_iter().collect()) };
-                let (u, e, c1, c2, a) = (int("update")?, int("episode")?, float("critic_1_loss")?, float("critic_2_loss")?, float("actor_loss")?);
-                let rows: Vec<UpdateRow> = (0..u.len()).map(|i| (u[i], e[i], c1[i], c2[i], a[i])).collect();
+                let rows = update_rows(&frame)?;
                 run.updates = smooth_updates(&rows, alpha, update_stride);
                 // What the loss panels draw, small enough to commit with a run's results.
                 write_smoothed_updates(dir, &run.updates, alpha, update_stride)?;
@@ -284,8 +325,9 @@ fn unfinished_state(run: &Run) -> &'static str {
     }
 }
 
-/// One row of `updates-smoothed.{csv,parquet}`: every `stride`-th update, its losses smoothed
-/// with an EMA of factor `ema_alpha` over every update, as the loss panels draw them.
+/// One row of `updates-smoothed.{csv,parquet}`: every `stride`-th update, each value smoothed
+/// with an EMA of factor `ema_alpha` over every update, as the figures draw them. `alpha`,
+/// `entropy` and `mean_q` are empty in tables made from update tables without them.
 #[derive(serde::Serialize)]
 struct SmoothedUpdate {
     update: usize,
@@ -293,24 +335,81 @@ struct SmoothedUpdate {
     critic_1_loss: f64,
     critic_2_loss: f64,
     actor_loss: f64,
+    alpha: Option<f64>,
+    entropy: Option<f64>,
+    mean_q: Option<f64>,
     ema_alpha: f64,
     stride: usize,
 }
 
-const SMOOTHED_COLUMNS: [&str; 7] = ["update", "episode", "critic_1_loss", "critic_2_loss", "actor_loss", "ema_alpha", "stride"];
+const SMOOTHED_COLUMNS: [&str; 10] = ["update", "episode", "critic_1_loss", "critic_2_loss", "actor_loss", "alpha", "entropy", "mean_q", "ema_alpha", "stride"];
 
-/// Every `stride`-th of `rows`, each loss smoothed (EMA of factor `alpha`) over all of them.
+/// The rows of an update table (full or smoothed); its `alpha`, `entropy` and `mean_q` may be
+/// absent (tables written before they were kept) or empty.
+fn update_rows(frame: &polars::prelude::DataFrame) -> anyhow::Result<Vec<UpdateRow>> {
+    let ints = |name: &str| -> anyhow::Result<Vec<usize>> { Ok(column(frame, name, DataType::Int64)?.i64()?.into_no_null_iter().map(|v| v as usize).collect()) };
+    let floats = |name: &str| -> anyhow::Result<Vec<f64>> { Ok(column(frame, name, DataType::Float64)?.f64()?.into_no_null_iter().collect()) };
+    let optional = |name: &str| -> anyhow::Result<Option<Vec<Option<f64>>>> {
+        if frame.column(name).is_err() {
+            return Ok(None);
+        }
+        Ok(Some(column(frame, name, DataType::Float64)?.f64()?.iter().collect()))
+    };
+    let (u, e, c1, c2, a) = (ints("update")?, ints("episode")?, floats("critic_1_loss")?, floats("critic_2_loss")?, floats("actor_loss")?);
+    let (alpha, entropy, mean_q) = (optional("alpha")?, optional("entropy")?, optional("mean_q")?);
+    let at = |values: &Option<Vec<Option<f64>>>, i: usize| values.as_ref().and_then(|v| v[i]);
+    Ok((0..u.len())
+        .map(|i| UpdateRow {
+            update: u[i],
+            episode: e[i],
+            critic_1_loss: c1[i],
+            critic_2_loss: c2[i],
+            actor_loss: a[i],
+            critic_policy: match (at(&alpha, i), at(&entropy, i), at(&mean_q, i)) {
+                (Some(alpha), Some(entropy), Some(mean_q)) => Some(CriticPolicy { alpha, entropy, mean_q }),
+                _ => None,
+            },
+        })
+        .collect())
+}
+
+/// Every `stride`-th of `rows`, each value smoothed (EMA of factor `alpha`) over all of them.
 pub(crate) fn smooth_updates(rows: &[UpdateRow], alpha: f64, stride: usize) -> Vec<UpdateRow> {
-    let loss = |pick: fn(&UpdateRow) -> f64| ema(&rows.iter().map(pick).collect::<Vec<_>>(), alpha);
-    let (c1, c2, a) = (loss(|r| r.2), loss(|r| r.3), loss(|r| r.4));
-    (0..rows.len()).step_by(stride).map(|i| (rows[i].0, rows[i].1, c1[i], c2[i], a[i])).collect()
+    let smooth = |pick: &dyn Fn(&UpdateRow) -> f64| ema(&rows.iter().map(pick).collect::<Vec<_>>(), alpha);
+    let (c1, c2, a) = (smooth(&|r| r.critic_1_loss), smooth(&|r| r.critic_2_loss), smooth(&|r| r.actor_loss));
+    // Smoothed only where every row has them: an EMA does not skip holes.
+    let critic_policy = rows.iter().all(|r| r.critic_policy.is_some()).then(|| {
+        let of = |pick: fn(&CriticPolicy) -> f64| smooth(&|r: &UpdateRow| r.critic_policy.as_ref().map_or(f64::NAN, pick));
+        (of(|c| c.alpha), of(|c| c.entropy), of(|c| c.mean_q))
+    });
+    (0..rows.len())
+        .step_by(stride)
+        .map(|i| UpdateRow {
+            critic_1_loss: c1[i],
+            critic_2_loss: c2[i],
+            actor_loss: a[i],
+            critic_policy: critic_policy.as_ref().map(|(al, en, q)| CriticPolicy { alpha: al[i], entropy: en[i], mean_q: q[i] }),
+            ..rows[i]
+        })
+        .collect()
 }
 
 /// The `updates-smoothed` table of smoothed rows.
 pub(crate) fn smoothed_updates_frame(rows: &[UpdateRow], alpha: f64, stride: usize) -> polars::prelude::PolarsResult<polars::prelude::DataFrame> {
     let records: Vec<SmoothedUpdate> = rows
         .iter()
-        .map(|&(update, episode, critic_1_loss, critic_2_loss, actor_loss)| SmoothedUpdate { update, episode, critic_1_loss, critic_2_loss, actor_loss, ema_alpha: alpha, stride })
+        .map(|r| SmoothedUpdate {
+            update: r.update,
+            episode: r.episode,
+            critic_1_loss: r.critic_1_loss,
+            critic_2_loss: r.critic_2_loss,
+            actor_loss: r.actor_loss,
+            alpha: r.critic_policy.map(|c| c.alpha),
+            entropy: r.critic_policy.map(|c| c.entropy),
+            mean_q: r.critic_policy.map(|c| c.mean_q),
+            ema_alpha: alpha,
+            stride,
+        })
         .collect();
     crate::metrics::records_frame(&records, &SMOOTHED_COLUMNS)
 }
@@ -334,8 +433,7 @@ fn read_smoothed_updates(dir: &Path, alpha: f64, stride: usize) -> Result<Vec<Up
             made_stride.first().unwrap_or(&0)
         ));
     }
-    let (u, e, c1, c2, a) = (ints("update")?, ints("episode")?, floats("critic_1_loss")?, floats("critic_2_loss")?, floats("actor_loss")?);
-    Ok((0..u.len()).map(|i| (u[i], e[i], c1[i], c2[i], a[i])).collect())
+    update_rows(&frame).map_err(|e| format!("its updates-smoothed.parquet: {e}"))
 }
 
 /// Mean and range over seeds of series indexed 0.., where each seed may be shorter.
@@ -413,12 +511,14 @@ fn panel<DB: DrawingBackend>(
     boundaries: &[usize],
     seeds: usize,
     axis: YAxis,
+    reference: Option<(f64, &str)>,
 ) -> PlotResult
 where
     DB::ErrorType: 'static,
 {
     let x_max = curve.last().map_or(1, |p| p.0.max(1)) as f64;
-    let values: Vec<f64> = curve.iter().flat_map(|(_, (m, lo, hi))| [*m, *lo, *hi]).collect();
+    let mut values: Vec<f64> = curve.iter().flat_map(|(_, (m, lo, hi))| [*m, *lo, *hi]).collect();
+    values.extend(reference.map(|(y, _)| y));
     let mut builder = ChartBuilder::on(area);
     builder.margin(12).x_label_area_size(40).y_label_area_size(70);
     match axis {
@@ -441,7 +541,7 @@ where
                 .label_style(("sans-serif", 13))
                 .axis_desc_style(("sans-serif", 14))
                 .draw()?;
-            panel_series(&mut chart, &curve, boundaries, seeds, (lo, hi))
+            panel_series(&mut chart, &curve, boundaries, seeds, (lo, hi), reference)
         }
         YAxis::Linear | YAxis::Robust => {
             let (y_lo, y_hi, caption) = match (axis, quantile(&values, 0.01), quantile(&values, 0.99)) {
@@ -466,7 +566,7 @@ where
                 .label_style(("sans-serif", 13))
                 .axis_desc_style(("sans-serif", 14))
                 .draw()?;
-            panel_series(&mut chart, &curve, boundaries, seeds, (y_lo, y_hi))
+            panel_series(&mut chart, &curve, boundaries, seeds, (y_lo, y_hi), reference)
         }
     }
 }
@@ -478,6 +578,7 @@ fn panel_series<'a, DB, Y>(
     boundaries: &[usize],
     seeds: usize,
     (y_lo, y_hi): (f64, f64),
+    reference: Option<(f64, &str)>,
 ) -> PlotResult
 where
     DB: DrawingBackend + 'a,
@@ -498,6 +599,14 @@ where
         .draw_series(LineSeries::new(curve.iter().map(|(x, (m, _, _))| (*x as f64, *m)), colour.stroke_width(1)))?
         .label(if seeds > 1 { format!("mean of {seeds} seeds") } else { "1 seed".to_string() })
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+    if let Some((y, label)) = reference {
+        let x_max = curve.last().map_or(1.0, |p| p.0 as f64);
+        let red = RED.mix(0.8);
+        chart
+            .draw_series(DashedLineSeries::new([(0.0, y), (x_max, y)], 8, 5, red.stroke_width(1)))?
+            .label(label.to_string())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(1)));
+    }
     for (i, &b) in boundaries.iter().enumerate() {
         let series = chart.draw_series(std::iter::once(PathElement::new(vec![(b as f64, y_lo), (b as f64, y_hi)], BLACK.mix(0.6).stroke_width(1))))?;
         if i == 0 {
@@ -557,12 +666,12 @@ where
     let reward_curve: Vec<(usize, (f64, f64, f64))> = across_seeds(&rewards).into_iter().enumerate().collect();
     let smoothed = format!("EMA, α = {alpha}");
     // The paper's linear reward panel.
-    panel(&panels[0], "reward per episode", "episode", &format!("return ({smoothed})"), &thin(&reward_curve, 1500), &episode_bounds, seeds, YAxis::Linear)?;
+    panel(&panels[0], "reward per episode", "episode", &format!("return ({smoothed})"), &thin(&reward_curve, 1500), &episode_bounds, seeds, YAxis::Linear, None)?;
     // The first update of each boundary episode, from the first seed's records.
     let update_bounds: Vec<usize> =
-        episode_bounds.iter().filter_map(|&b| runs[0].updates.iter().find(|u| u.1 >= b).map(|u| u.0)).collect();
+        episode_bounds.iter().filter_map(|&b| runs[0].updates.iter().find(|u| u.episode >= b).map(|u| u.update)).collect();
     let losses: [LossPanel; 3] =
-        [("critic 1 loss", |u| u.2, YAxis::Log), ("critic 2 loss", |u| u.3, YAxis::Log), ("actor loss", |u| u.4, YAxis::Robust)];
+        [("critic 1 loss", |u| u.critic_1_loss, YAxis::Log), ("critic 2 loss", |u| u.critic_2_loss, YAxis::Log), ("actor loss", |u| u.actor_loss, YAxis::Robust)];
     for (area, (name, pick, axis)) in panels[1..].iter().zip(losses) {
         // Already smoothed when read; the seeds share the stride, so positions align.
         let stride = runs[0].update_stride;
@@ -572,8 +681,53 @@ where
             area.titled(&format!("{name}: no updates recorded"), ("sans-serif", 16))?;
             continue;
         }
-        panel(area, &format!("{name} per update"), "update", &format!("loss ({smoothed})"), &thin(&curve, 1500), &update_bounds, seeds, axis)?;
+        panel(area, &format!("{name} per update"), "update", &format!("loss ({smoothed})"), &thin(&curve, 1500), &update_bounds, seeds, axis, None)?;
     }
+    Ok(())
+}
+
+/// The critics' values, the policy's entropy and α per update, for the runs that recorded them
+/// (`None` when none did). The entropy panel marks act_dim·ln 2, the most a tanh-squashed
+/// policy on [−1, 1]^act_dim can have (uniform actions); the Q panel γ·α·H/(1 − γ) at that
+/// entropy, the soft value of acting uniformly at random where no reward ever comes.
+fn draw_critic_policy<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, runs: &[&Run], alpha: f64) -> PlotResult
+where
+    DB::ErrorType: 'static,
+{
+    let (header, body) = root.split_vertically(50);
+    header.titled(title, ("sans-serif", 22))?;
+    let panels = body.split_evenly((1, 3));
+    let runs: Vec<&Run> = runs.iter().copied().filter(|r| r.updates.first().is_some_and(|u| u.critic_policy.is_some())).collect();
+    let Some(first) = runs.first() else {
+        return Ok(());
+    };
+    let phases = &first.spec.run.schedule.phases;
+    let episode_bounds = phases.iter().scan(0, |total, p| {
+        *total += p.episodes;
+        Some(*total)
+    });
+    let update_bounds: Vec<usize> = episode_bounds
+        .take(phases.len().saturating_sub(1))
+        .filter_map(|b| first.updates.iter().find(|u| u.episode >= b).map(|u| u.update))
+        .collect();
+    let uniform_entropy = uniform_entropy();
+    let uniform_value = uniform_soft_value(&first.spec.run.sac);
+    let q_label = uniform_value.map(|v| format!("uniform actions, no reward: γ·α·H/(1 − γ) = {v:.1}"));
+    let h_label = format!("uniform actions: {} · ln 2 = {uniform_entropy:.2} nats", crate::env::kitchen::ROBOT_DOFS);
+    let smoothed = format!("EMA, α = {alpha}");
+    let stride = first.update_stride;
+    let series = |pick: fn(&CriticPolicy) -> f64| -> Vec<(usize, (f64, f64, f64))> {
+        let per_seed: Vec<Vec<f64>> = runs.iter().map(|r| r.updates.iter().filter_map(|u| u.critic_policy.as_ref().map(pick)).collect()).collect();
+        across_seeds(&per_seed).into_iter().enumerate().map(|(i, v)| (i * stride, v)).collect()
+    };
+    let seeds = runs.len();
+    panel(&panels[0], "mean min(Q1, Q2) of the mini-batch", "update", &format!("Q ({smoothed})"), &thin(&series(|c| c.mean_q), 1500), &update_bounds, seeds, YAxis::Robust, uniform_value.zip(q_label.as_deref()))?;
+    panel(&panels[1], "policy entropy, −mean log π", "update", &format!("nats ({smoothed})"), &thin(&series(|c| c.entropy), 1500), &update_bounds, seeds, YAxis::Linear, Some((uniform_entropy, &h_label)))?;
+    let alpha_title = match first.spec.run.sac.alpha {
+        crate::agent::Alpha::Fixed { value } => format!("temperature α (fixed at {value})"),
+        crate::agent::Alpha::Auto { .. } => "temperature α (learned)".to_string(),
+    };
+    panel(&panels[2], &alpha_title, "update", "α", &thin(&series(|c| c.alpha), 1500), &update_bounds, seeds, YAxis::Linear, None)?;
     Ok(())
 }
 
@@ -798,7 +952,14 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
             if missing.is_empty() { String::new() } else { format!(" — missing: {}", missing.join(", ")) }
         );
         render!(files, out, stem, (1400, 1000), |root| draw_training(&root, &title, group, options.ema_alpha));
-        training.push((*task, *method, stem));
+        let recorded = group.iter().filter(|r| r.updates.first().is_some_and(|u| u.critic_policy.is_some())).count();
+        let critic_policy = (recorded > 0).then(|| format!("critic-policy-{}-{}", task.slug(), method.name()));
+        if let Some(stem) = &critic_policy {
+            let left_out = if recorded < group.len() { format!(" — {} of {} seeds (the rest recorded no Q or entropy)", recorded, group.len()) } else { String::new() };
+            let title = format!("{task}, {method}: critics, policy entropy, α{demo_label}{}{left_out}", backend_label(&backends(group.iter().copied())));
+            render!(files, out, stem.clone(), (1800, 600), |root| draw_critic_policy(&root, &title, group, options.ema_alpha));
+        }
+        training.push((*task, *method, stem, critic_policy));
     }
     let mut comparisons = Vec::new();
     let tasks: Vec<Task> = groups.keys().map(|(t, _)| *t).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
@@ -970,12 +1131,76 @@ fn cell(values: &[f64], resamples: usize) -> String {
 }
 
 #[allow(clippy::too_many_arguments)]
+/// The most entropy a tanh-squashed policy on the kitchen's [−1, 1]^9 actions can have: that of
+/// uniform actions, 9 · ln 2 nats.
+fn uniform_entropy() -> f64 {
+    crate::env::kitchen::ROBOT_DOFS as f64 * std::f64::consts::LN_2
+}
+
+/// With a fixed α, the soft value of acting uniformly at random where no reward ever comes:
+/// Q = γ·(Q + α·H) at every step, so Q = γ·α·H/(1 − γ).
+fn uniform_soft_value(sac: &crate::agent::SacConfig) -> Option<f64> {
+    match sac.alpha {
+        crate::agent::Alpha::Fixed { value } => Some(sac.gamma * value * uniform_entropy() / (1.0 - sac.gamma)),
+        crate::agent::Alpha::Auto { .. } => None,
+    }
+}
+
+/// Per run and phase, the mini-batches' mean min Q and the policy's entropy: the means of the
+/// smoothed, thinned update rows whose episode falls in the phase.
+fn critic_policy_section(runs: &[Run]) -> String {
+    let (value, scale) = runs.first().map_or((String::new(), String::new()), |r| {
+        let sac = &r.spec.run.sac;
+        let value = uniform_soft_value(sac).map_or(String::new(), |v| format!(" = {v:.1} (γ = {}, α fixed at {})", sac.gamma, match sac.alpha { crate::agent::Alpha::Fixed { value } => value, crate::agent::Alpha::Auto { initial, .. } => initial }));
+        (value, format!(", scaled by {} when sampled,", sac.reward_scale))
+    });
+    let mut out = format!(
+        "
+## Critics and policy
+
+Per phase, the mean over its updates of the mini-batches' mean min(Q1, Q2) and of the policy's entropy estimate (−mean log π, nats), from the smoothed update rows. \
+For scale: uniformly random actions have an entropy of {} · ln 2 = {:.2} nats, the most a policy on the kitchen's actions can have, and where no reward ever comes acting so is worth γ·α·H/(1 − γ){value}; \
+a success is a reward of 1{scale} and ends the episode.
+
+| task | method | seed | {} |
+|---|---|---|{}
+",
+        crate::env::kitchen::ROBOT_DOFS,
+        uniform_entropy(),
+        (1..=3).map(|p| format!("phase {p}: Q / entropy")).collect::<Vec<_>>().join(" | "),
+        "---|".repeat(3)
+    );
+    let mut rows = 0;
+    for run in runs.iter().filter(|r| r.updates.iter().any(|u| u.critic_policy.is_some())) {
+        let mut start = 0;
+        let cells: Vec<String> = (0..3)
+            .map(|k| {
+                let Some(phase) = run.spec.run.schedule.phases.get(k) else { return "–".to_string() };
+                let range = start..start + phase.episodes;
+                start = range.end;
+                let values: Vec<&CriticPolicy> = run.updates.iter().filter(|u| range.contains(&u.episode)).filter_map(|u| u.critic_policy.as_ref()).collect();
+                if values.is_empty() {
+                    return "–".to_string();
+                }
+                let n = values.len() as f64;
+                format!("{:.1} / {:.2}", values.iter().map(|c| c.mean_q).sum::<f64>() / n, values.iter().map(|c| c.entropy).sum::<f64>() / n)
+            })
+            .collect();
+        out += &format!("| {} | {} | {} | {} |\n", run.spec.task, run.spec.method.name(), run.spec.seed, cells.join(" | "));
+        rows += 1;
+    }
+    if rows == 0 {
+        out += "| – | – | – | no run recorded Q or entropy | | |\n";
+    }
+    out
+}
+
 fn report(
     folder: &Path,
     runs: &[Run],
     grid: Option<&crate::sweep::Grid>,
     gaps: &[String],
-    training: &[(Task, Method, String)],
+    training: &[(Task, Method, String, Option<String>)],
     comparisons: &[(Task, String)],
     snapshots: &[(u32, Task, Option<PathBuf>, String)],
     options: &FigureOptions,
@@ -1068,13 +1293,17 @@ Share of successful episodes in each phase and over the last 100 episodes: mean 
         out += &format!("| {task} | {method} | {seeds} | {} | {} | {} | {} | {} | {physics} |
 ", cells[0], cells[1], cells[2], cells[3], paper.unwrap_or_else(|| "–".into()));
     }
+    out += &critic_policy_section(runs);
     out += "
 ## Figures
 
 ";
-    for (task, method, stem) in training {
-        out += &format!("- {task}, {method}: [PNG](figures/{stem}.png), [SVG](figures/{stem}.svg)
-");
+    for (task, method, stem, critic_policy) in training {
+        out += &format!("- {task}, {method}: [PNG](figures/{stem}.png), [SVG](figures/{stem}.svg)");
+        if let Some(c) = critic_policy {
+            out += &format!("; critics, entropy, α: [PNG](figures/{c}.png), [SVG](figures/{c}.svg)");
+        }
+        out += "\n";
     }
     for (task, stem) in comparisons {
         out += &format!("- {task}, the methods compared: [PNG](figures/{stem}.png), [SVG](figures/{stem}.svg)

@@ -34,6 +34,8 @@ pub struct RowStats {
     pub data_above_policy: f64,
     /// Root mean square of π(s) − a over rows and action dimensions (actions lie in [−1, 1]).
     pub action_rms: f64,
+    /// The policy's entropy at the rows' states, −mean log π(a|s) with a ~ π(·|s), nats.
+    pub entropy: f64,
     pub mean_reward: f64,
     /// Share of rows that ended their episode (reward-bearing terminations).
     pub terminal: f64,
@@ -53,6 +55,7 @@ pub struct Probe {
     pub mixing: Mixing,
     pub batch_size: usize,
     pub batch_expert_rows: usize,
+    pub act_size: usize,
     pub alpha: f64,
     pub expert: Option<RowStats>,
     pub agent: Option<RowStats>,
@@ -76,7 +79,8 @@ pub fn probe_run(run_dir: &Path, rows: usize) -> anyhow::Result<Probe> {
         if !buffer.can_sample(rows, ratio) {
             return Ok(None);
         }
-        Ok(Some(row_stats(&agent, &buffer.sample(rows, ratio, rng)?, buffer.obs_size(), buffer.act_size())?))
+        let batch = buffer.sample(rows, ratio, rng)?;
+        Ok(Some(row_stats(&agent, &batch, buffer.obs_size(), buffer.act_size(), rng)?))
     };
     let expert = if buffer.expert_len() > 0 { measure(1.0, &mut rng)? } else { None };
     let agent_rows = if buffer.agent_len() > 0 && buffer.mixing() == Mixing::Split { measure(0.0, &mut rng)? } else { None };
@@ -92,13 +96,14 @@ pub fn probe_run(run_dir: &Path, rows: usize) -> anyhow::Result<Probe> {
         mixing: buffer.mixing(),
         batch_size,
         batch_expert_rows,
+        act_size: buffer.act_size(),
         alpha: agent.alpha(),
         expert,
         agent: agent_rows,
     })
 }
 
-fn row_stats(agent: &Sac, batch: &Batch, obs_size: usize, act_size: usize) -> anyhow::Result<RowStats> {
+fn row_stats(agent: &Sac, batch: &Batch, obs_size: usize, act_size: usize, rng: &mut ChaCha8Rng) -> anyhow::Result<RowStats> {
     let mut policy_actions = Vec::with_capacity(batch.size * act_size);
     for row in batch.observations.chunks_exact(obs_size) {
         let obs: Vec<f64> = row.iter().map(|&x| f64::from(x)).collect();
@@ -114,6 +119,7 @@ fn row_stats(agent: &Sac, batch: &Batch, obs_size: usize, act_size: usize) -> an
         q_policy: mean(&as_f64(&q_policy)),
         data_above_policy: q_data.iter().zip(&q_policy).filter(|(d, p)| d > p).count() as f64 / batch.size as f64,
         action_rms: mean(&squared).sqrt(),
+        entropy: mean(&as_f64(&agent.sampled_neg_log_prob(&batch.observations, rng)?)),
         mean_reward: mean(&as_f64(&batch.rewards)),
         terminal: batch.masks.iter().filter(|&&m| m == 0.0).count() as f64 / batch.size as f64,
     })
@@ -137,18 +143,20 @@ pub fn format_probe(p: &Probe) -> String {
     out += &format!("  a mini-batch of this phase: {} of {} rows from the demonstrations\n", p.batch_expert_rows, p.batch_size);
     let column = |s: &Option<RowStats>, f: fn(&RowStats) -> String| s.as_ref().map_or("–".to_string(), f);
     out += &format!("  {:<44} {:>16} {:>16}\n", "rows drawn from", "demonstrations", "the agent's own");
-    let lines: [StatLine; 7] = [
+    let lines: [StatLine; 8] = [
         ("rows", |s| s.rows.to_string()),
         ("mean min Q(s, a), the rows' own actions", |s| format!("{:.3}", s.q_data)),
         ("mean min Q(s, π(s)), the policy's action", |s| format!("{:.3}", s.q_policy)),
         ("rows where Q(s, a) > Q(s, π(s))", |s| format!("{:.1} %", 100.0 * s.data_above_policy)),
         ("RMS of π(s) − a per action dimension", |s| format!("{:.3}", s.action_rms)),
+        ("policy entropy −mean log π(a|s), nats", |s| format!("{:.2}", s.entropy)),
         ("mean reward", |s| format!("{:.4}", s.mean_reward)),
         ("rows that ended an episode", |s| format!("{:.2} %", 100.0 * s.terminal)),
     ];
     for (name, f) in lines {
         out += &format!("  {name:<44} {:>16} {:>16}\n", column(&p.expert, f), column(&p.agent, f));
     }
+    out += &format!("  (uniform actions on [−1, 1]^{}: an entropy of {:.2} nats, the most a policy can have)\n", p.act_size, p.act_size as f64 * std::f64::consts::LN_2);
     if p.mixing != Mixing::Split {
         out += "  (the paper-code mixing draws the agent's rows from the whole buffer, so they are not shown apart)\n";
     }

@@ -195,7 +195,19 @@ fn missing(table: &str, rerun: &DataFrame, why: &str) -> TableCheck {
 /// Compares the rerun's rows with the recorded table's first rows, column by column (the
 /// rerun's columns but times), each value as f64 bits.
 fn compare_prefix(table: &str, recorded: &DataFrame, rerun: &DataFrame, how: Option<String>) -> TableCheck {
-    let columns: Vec<String> = rerun.get_column_names().into_iter().map(|c| c.to_string()).filter(|c| !TIMES.contains(&c.as_str())).collect();
+    let (columns, absent): (Vec<String>, Vec<String>) = rerun
+        .get_column_names()
+        .into_iter()
+        .map(|c| c.to_string())
+        .filter(|c| !TIMES.contains(&c.as_str()))
+        .partition(|c| recorded.column(c).is_ok());
+    // A table written before a column was kept: the columns it has are compared, and the
+    // report says which it lacks.
+    let how = match (how, absent.is_empty()) {
+        (how, true) => how,
+        (None, false) => Some(format!("not in the recorded table, not compared: {}", absent.join(", "))),
+        (Some(how), false) => Some(format!("{how}; not in the recorded table, not compared: {}", absent.join(", "))),
+    };
     let mut check = TableCheck { table: table.into(), rows: rerun.height(), columns: columns.len(), how, difference: None };
     if recorded.height() < rerun.height() {
         check.difference = Some(format!("the rerun made {} rows, the run folder has {}", rerun.height(), recorded.height()));
@@ -250,7 +262,7 @@ fn compare_smoothed(recorded: &DataFrame, sink: &MemorySink) -> anyhow::Result<T
         Ok(column.f64()?.get(0).unwrap_or(f64::NAN))
     };
     let (alpha, stride) = if recorded.height() == 0 { (0.3, 1) } else { (first("ema_alpha")?, first("stride")? as usize) };
-    let updates: Vec<_> = sink.updates.iter().map(|u| (u.update, u.episode, u.info.critic_1_loss, u.info.critic_2_loss, u.info.actor_loss)).collect();
+    let updates: Vec<_> = sink.updates.iter().map(|u| crate::figures::UpdateRow::from_info(u.update, u.episode, &u.info)).collect();
     let rerun = crate::figures::smoothed_updates_frame(&crate::figures::smooth_updates(&updates, alpha, stride.max(1)), alpha, stride.max(1))?;
     Ok(compare_prefix("updates-smoothed", recorded, &rerun, Some(format!("{} updates, smoothed and thinned as the table was: EMA α = {alpha}, a row per {stride} update(s)", sink.updates.len()))))
 }

@@ -69,6 +69,12 @@ fn figures_of_a_sweep() {
         "success-slide-cabinet",
         "final-success",
     ];
+    // The critics' values, the policy's entropy and α, one figure per (task, method).
+    let critic_policy: Vec<String> = ["microwave", "slide-cabinet"]
+        .iter()
+        .flat_map(|t| ["sac", "sac-demos", "three-phase"].map(|m| format!("critic-policy-{t}-{m}")))
+        .collect();
+    expected.extend(critic_policy.iter().map(String::as_str));
     expected.sort();
     let mut found: Vec<String> = std::fs::read_dir(folder.join("figures")).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     found.sort();
@@ -110,17 +116,42 @@ fn figures_of_a_sweep() {
         assert!(report.contains(&format!("figures/{stem}.png")), "the report links {stem}");
     }
     assert!(report.contains("None: every run folder has its files."));
+    // Q and entropy per phase, one row per run: three phases for three-phase SAC, one for the others.
+    let critics = report.split("## Critics and policy").nth(1).unwrap().split("\n## ").next().unwrap();
+    let row = critics.lines().find(|l| l.starts_with("| microwave | three-phase | 1 |")).unwrap_or_else(|| panic!("{critics}"));
+    let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+    assert!(cells[4..7].iter().all(|c| c.split(" / ").count() == 2 && c.split(" / ").all(|v| v.parse::<f64>().is_ok())), "{row}");
+    let row = critics.lines().find(|l| l.starts_with("| slide cabinet | sac | 2 |")).unwrap_or_else(|| panic!("{critics}"));
+    assert!(row.ends_with("| – | – |") && !row.contains("| – | – | – |"), "one phase: {row}");
+    assert_eq!(critics.lines().filter(|l| l.starts_with("| microwave |") || l.starts_with("| slide cabinet |")).count(), 18, "{critics}");
+    assert!(critics.contains("9 · ln 2 = 6.24 nats") && critics.contains("= 61.8 (γ = 0.99, α fixed at 0.1)"), "{critics}");
 
     // Committed results keep the smoothed, thinned updates instead of the full table: the
     // figures drawn from them are the same.
     let run = folder.join("microwave/three-phase/seed-0");
     assert!(run.join("updates-smoothed.parquet").is_file() && run.join("updates-smoothed.csv").is_file());
     let before = std::fs::read(folder.join("figures/figure-5-microwave-three-phase.svg")).unwrap();
+    let critic_svg = folder.join("figures/critic-policy-microwave-three-phase.svg");
+    let critic_before = std::fs::read(&critic_svg).unwrap();
     std::fs::remove_file(run.join("updates.parquet")).unwrap();
     std::fs::remove_file(run.join("updates.csv")).unwrap();
     let out = figures(&folder);
     assert!(out.status.success() && !String::from_utf8_lossy(&out.stderr).contains("gap:"), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(std::fs::read(folder.join("figures/figure-5-microwave-three-phase.svg")).unwrap(), before, "same figure from the smoothed updates");
+    assert_eq!(std::fs::read(&critic_svg).unwrap(), critic_before, "same critic-policy figure from the smoothed updates");
+    // A smoothed table written before α, entropy and Q were kept still draws the losses; its
+    // run is left out of the critic-policy figure, which says so.
+    let smoothed = run.join("updates-smoothed.parquet");
+    let mut frame = kitchen_sac::metrics::read_parquet(&smoothed).unwrap().drop_many(["alpha", "entropy", "mean_q"]);
+    kitchen_sac::metrics::write_table(&mut frame, &run, "updates-smoothed").unwrap();
+    let out = figures(&folder);
+    assert!(out.status.success() && !String::from_utf8_lossy(&out.stderr).contains("gap:"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(std::fs::read(folder.join("figures/figure-5-microwave-three-phase.svg")).unwrap(), before, "the losses as before");
+    let svg = std::fs::read_to_string(&critic_svg).unwrap();
+    assert!(svg.contains("2 of 3 seeds (the rest recorded no Q or entropy)"), "the figure says who is left out");
+    let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
+    let critics = report.split("## Critics and policy").nth(1).unwrap().split("\n## ").next().unwrap();
+    assert!(!critics.contains("| microwave | three-phase | 0 |") && critics.contains("| microwave | three-phase | 1 |"), "{critics}");
     // Other smoothing than the file's is a gap that says why.
     let out = Command::new(BIN).arg("figures").arg(&folder).args(["--ema-alpha", "0.5"]).output().unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("made with EMA α = 0.3"), "{}", String::from_utf8_lossy(&out.stderr));

@@ -364,6 +364,9 @@ fn stopped_by(signal: &str, name: &str) {
         assert!(text.contains("demonstration transitions") && text.contains("of 8 rows from the demonstrations"), "{text}");
         let q_line = text.lines().find(|l| l.trim_start().starts_with("mean min Q(s, a)")).unwrap_or_else(|| panic!("{text}"));
         assert_eq!(q_line.split_whitespace().filter(|w| w.parse::<f64>().is_ok()).count(), 2, "a value for each store: {q_line}");
+        let entropy_line = text.lines().find(|l| l.trim_start().starts_with("policy entropy")).unwrap_or_else(|| panic!("{text}"));
+        let entropies: Vec<f64> = entropy_line.split_whitespace().filter_map(|w| w.parse::<f64>().ok()).collect();
+        assert!(entropies.len() == 2 && entropies.iter().all(|h| h.is_finite()), "an entropy for each store: {entropy_line}");
     }
 
     let log = run_ok(sweep_command(&dir, LONG_RUN, &["--out", dir.join("results").to_str().unwrap()]));

@@ -91,6 +91,14 @@ fn a_folder_that_keeps_only_smoothed_updates_is_checked_on_them() {
     assert!(out.status.success(), "{text}");
     assert!(text.contains("its first 6 of 6 recorded episodes"), "{text}");
     assert!(text.lines().any(|l| l.trim_start().starts_with("updates-smoothed") && l.contains(": identical") && l.contains("smoothed and thinned as the table was: EMA α = 0.3, a row per 1 update(s)")), "{text}");
+    assert!(!text.contains("not in the recorded table"), "every column of the table is compared: {text}");
+    // A table written before α, entropy and Q were kept: the columns it has are compared, and
+    // the report names those it lacks.
+    let mut frame = kitchen_sac::metrics::read_parquet(&run.join("updates-smoothed.parquet")).unwrap().drop_many(["alpha", "entropy", "mean_q"]);
+    kitchen_sac::metrics::write_table(&mut frame, &run, "updates-smoothed").unwrap();
+    let (out, text) = verify(&dir, &run, "100");
+    assert!(out.status.success(), "{text}");
+    assert!(text.lines().any(|l| l.trim_start().starts_with("updates-smoothed") && l.contains("× 7 columns: identical") && l.contains("not in the recorded table, not compared: alpha, entropy, mean_q")), "{text}");
 
     // Not a run folder: named, with what was expected.
     let (out, text) = verify(&dir, &dir, "4");

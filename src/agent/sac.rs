@@ -294,6 +294,22 @@ impl Sac {
         read("min q", &[traces[0].output(), traces[1].output()], |q| q[0].iter().zip(q[1]).map(|(&a, &b)| a.min(b)).collect())
     }
 
+    /// −log π(a|s) for one action a ~ π(·|s) per row of `observations` (row-major), the noise
+    /// drawn from `rng`, without gradients: a diagnostic, on buffers of its own. Its mean over
+    /// rows estimates the policy's entropy at those states.
+    pub fn sampled_neg_log_prob(&self, observations: &[f32], rng: &mut impl rand::Rng) -> Result<Vec<f32>> {
+        let rows = observations.len() / self.obs_size;
+        if rows == 0 || observations.len() != rows * self.obs_size {
+            candle_core::bail!("sampled_neg_log_prob: {} observation values for size {}", observations.len(), self.obs_size);
+        }
+        let trace = self.actor.trace(rows, &self.device)?;
+        fill(&trace.trunk.input, observations)?;
+        let noise: Vec<f32> = (0..rows * self.act_size).map(|_| StandardNormal.sample(rng)).collect();
+        fill(&trace.noise, &noise)?;
+        self.actor.sample(&trace)?;
+        read("log π", &[&trace.log_probs], |lp| lp[0].iter().map(|&x| -x).collect())
+    }
+
     /// The paper's augmentation: `x + N(0, (scale · mean|x|)²)` with one std for the batch.
     fn augmented(&mut self, x: &[f32]) -> Vec<f32> {
         if self.config.augmentation_scale == 0.0 {
@@ -473,5 +489,35 @@ mod tests {
         assert_eq!(q.len(), 5);
         assert!(q.iter().zip(&expected).all(|(a, b)| (a - b).abs() < 1e-5), "{q:?} against {expected:?}");
         assert!(agent.min_q(&obs[..19], &actions).is_err(), "a partial row is refused");
+    }
+
+    #[test]
+    fn sampled_neg_log_prob_is_the_squashed_gaussians_formula_on_the_drawn_noise() {
+        let config = SacConfig { hidden: vec![6], precision: Precision::F32, ..SacConfig::paper() };
+        let agent = Sac::new(4, 2, config, 7).unwrap();
+        let obs: Vec<f32> = (0..20).map(|i| (i as f32 * 0.37).sin()).collect();
+        let got = agent.sampled_neg_log_prob(&obs, &mut ChaCha8Rng::seed_from_u64(3)).unwrap();
+        // The same noise, drawn again, through the heads computed with plain tensor ops.
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let noise: Vec<f32> = (0..10).map(|_| StandardNormal.sample(&mut rng)).collect();
+        let actor = agent.actor();
+        let dense = |d: &super::super::networks::Dense, x: &Tensor| x.matmul(d.weight.value()).unwrap().broadcast_add(d.bias.value()).unwrap();
+        let mut h = Tensor::from_slice(&obs, (5, 4), &Device::Cpu).unwrap();
+        for layer in &actor.trunk.layers {
+            h = dense(layer, &h).relu().unwrap();
+        }
+        let mu: Vec<f32> = dense(&actor.mean, &h).flatten_all().unwrap().to_vec1().unwrap();
+        let log_std: Vec<f32> = dense(&actor.log_std, &h).flatten_all().unwrap().to_vec1().unwrap();
+        for (row, &value) in got.iter().enumerate() {
+            let mut log_prob = 0.0f64;
+            for i in row * 2..row * 2 + 2 {
+                let ls = f64::from(log_std[i]).clamp(-20.0, 2.0);
+                let a = (f64::from(mu[i]) + ls.exp() * f64::from(noise[i])).tanh();
+                log_prob += -0.5 * f64::from(noise[i]).powi(2) - ls - 0.5 * (2.0 * std::f64::consts::PI).ln() - (1.0 - a * a + 1e-6).ln();
+            }
+            assert!((f64::from(value) + log_prob).abs() < 1e-4, "row {row}: {value} against {}", -log_prob);
+        }
+        assert_eq!(got, agent.sampled_neg_log_prob(&obs, &mut ChaCha8Rng::seed_from_u64(3)).unwrap(), "the same noise, the same values");
+        assert!(agent.sampled_neg_log_prob(&obs[..19], &mut rng).is_err(), "a partial row is refused");
     }
 }
