@@ -103,6 +103,11 @@ fn check_figures(out: &Path) {
             stems.push(format!("training-{task}-{method}"));
         }
     }
+    for task in ["microwave", "top-burner", "hinge-cabinet", "slide-cabinet"] {
+        for method in ["sac", "sac-demos", "three-phase"] {
+            stems.push(format!("critic-policy-{task}-{method}"));
+        }
+    }
     let figures = out.join("ci/figures");
     let count = std::fs::read_dir(&figures).unwrap().count();
     assert_eq!(count, 2 * stems.len(), "PNG and SVG of {} figures", stems.len());
@@ -111,7 +116,10 @@ fn check_figures(out: &Path) {
         assert!(figures.join(format!("{stem}.svg")).exists(), "{stem}.svg");
     }
     let report = std::fs::read_to_string(out.join("ci/REPORT.md")).unwrap();
-    assert_eq!(report.lines().filter(|l| l.starts_with("| ") && !l.starts_with("| task")).count(), 12, "a row per (task, method)");
+    let section = |title: &str| report.split(title).nth(1).unwrap_or_else(|| panic!("{title}: {report}")).split("\n## ").next().unwrap().to_string();
+    let rows = |text: &str| text.lines().filter(|l| l.starts_with("| ") && !l.starts_with("| task")).count();
+    assert_eq!(rows(&section("## Success rates")), 12, "a row per (task, method)");
+    assert_eq!(rows(&section("## Critics and policy")), 24, "a row per run");
     let backend = format!("All 24 runs were simulated on MuJoCo {}, f32 (", kitchen_sac::sim::library_version_string());
     assert!(report.contains(&backend), "the report names the backend: {report}");
 }
