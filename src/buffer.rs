@@ -52,8 +52,11 @@ pub struct Batch {
     pub next_observations: Vec<f32>,
     /// 0 where the transition terminated the episode, else 1.
     pub masks: Vec<f32>,
-    /// How many rows came from the demonstrations (the first rows).
+    /// How many rows the expert ratio drew from the demonstrations (the first rows).
     pub expert_rows: usize,
+    /// How many rows came from the demonstrations in all: the first `expert_rows`, and under
+    /// [`Mixing::PaperCode`] those of the rest that fell on a demonstration.
+    pub demonstration_rows: usize,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -261,6 +264,7 @@ impl ReplayBuffer {
             next_observations: Vec::with_capacity(size * o),
             masks: Vec::with_capacity(size),
             expert_rows,
+            demonstration_rows: expert_rows,
         };
         for _ in 0..expert_rows {
             self.expert.copy_row(rng.random_range(0..self.expert.len()), &mut batch);
@@ -273,6 +277,7 @@ impl ReplayBuffer {
                     let i = rng.random_range(0..self.len());
                     if i < self.expert.len() {
                         self.expert.copy_row(i, &mut batch);
+                        batch.demonstration_rows += 1;
                     } else {
                         self.agent.copy_row(i - self.expert.len(), &mut batch);
                     }
@@ -359,7 +364,9 @@ mod tests {
             let batch = buffer.sample(64, 0.25, &mut rng).unwrap();
             assert_eq!(batch.expert_rows, 16);
             assert!(batch.rewards[..16].iter().all(|&r| r < 0.0));
-            expert_in_rest += batch.rewards[16..].iter().filter(|&&r| r < 0.0).count();
+            let in_rest = batch.rewards[16..].iter().filter(|&&r| r < 0.0).count();
+            assert_eq!(batch.demonstration_rows, 16 + in_rest, "every demonstration row is counted");
+            expert_in_rest += in_rest;
             rest_rows += 48;
         }
         // Demonstrations are 20 of the 50 stored transitions: 40 % of the rest, within sampling error.
@@ -368,6 +375,7 @@ mod tests {
         // The split never does that.
         let split = filled(Mixing::Split).sample(64, 0.0, &mut rng).unwrap();
         assert!(split.rewards.iter().all(|&r| r > 0.0));
+        assert_eq!((split.expert_rows, split.demonstration_rows), (0, 0));
     }
 
     #[test]

@@ -74,7 +74,7 @@ pub fn probe_run(run_dir: &Path, rows: usize) -> anyhow::Result<Probe> {
     let expert_ratio = schedule.phases.get(phase).map_or(0.0, |p| p.expert_ratio);
     let mut rng = ChaCha8Rng::seed_from_u64(0x009e_0be5);
     let batch_size = spec.run.sac.batch_size;
-    let batch_expert_rows = if buffer.can_sample(batch_size, expert_ratio) { buffer.sample(batch_size, expert_ratio, &mut rng)?.expert_rows } else { 0 };
+    let batch_expert_rows = if buffer.can_sample(batch_size, expert_ratio) { buffer.sample(batch_size, expert_ratio, &mut rng)?.demonstration_rows } else { 0 };
     let measure = |ratio: f64, rng: &mut ChaCha8Rng| -> anyhow::Result<Option<RowStats>> {
         if !buffer.can_sample(rows, ratio) {
             return Ok(None);
