@@ -645,6 +645,25 @@ macro_rules! render {
     }};
 }
 
+/// The episodes at which `run`'s phases after the first begin.
+fn phase_boundaries(run: &Run) -> Vec<usize> {
+    let phases = &run.spec.run.schedule.phases;
+    phases
+        .iter()
+        .scan(0, |total, p| {
+            *total += p.episodes;
+            Some(*total)
+        })
+        .take(phases.len().saturating_sub(1))
+        .collect()
+}
+
+/// The first update of each boundary episode, from `run`'s records (the seeds of a figure share
+/// the schedule; the first seed's updates place the marks).
+fn update_boundaries(run: &Run, episode_bounds: &[usize]) -> Vec<usize> {
+    episode_bounds.iter().filter_map(|&b| run.updates.iter().find(|u| u.episode >= b).map(|u| u.update)).collect()
+}
+
 /// A loss panel: its name, the column it draws, its y axis.
 type LossPanel = (&'static str, fn(&UpdateRow) -> f64, YAxis);
 
@@ -657,19 +676,13 @@ where
     header.titled(title, ("sans-serif", 22))?;
     let panels = body.split_evenly((2, 2));
     let seeds = runs.len();
-    let phases = &runs[0].spec.run.schedule.phases;
-    let episode_bounds: Vec<usize> = phases.iter().scan(0, |total, p| {
-        *total += p.episodes;
-        Some(*total)
-    }).take(phases.len().saturating_sub(1)).collect();
+    let episode_bounds = phase_boundaries(runs[0]);
     let rewards: Vec<Vec<f64>> = runs.iter().map(|r| ema(&r.episodes.iter().map(|e| e.1).collect::<Vec<_>>(), alpha)).collect();
     let reward_curve: Vec<(usize, (f64, f64, f64))> = across_seeds(&rewards).into_iter().enumerate().collect();
     let smoothed = format!("EMA, α = {alpha}");
     // The paper's linear reward panel.
     panel(&panels[0], "reward per episode", "episode", &format!("return ({smoothed})"), &thin(&reward_curve, 1500), &episode_bounds, seeds, YAxis::Linear, None)?;
-    // The first update of each boundary episode, from the first seed's records.
-    let update_bounds: Vec<usize> =
-        episode_bounds.iter().filter_map(|&b| runs[0].updates.iter().find(|u| u.episode >= b).map(|u| u.update)).collect();
+    let update_bounds = update_boundaries(runs[0], &episode_bounds);
     let losses: [LossPanel; 3] =
         [("critic 1 loss", |u| u.critic_1_loss, YAxis::Log), ("critic 2 loss", |u| u.critic_2_loss, YAxis::Log), ("actor loss", |u| u.actor_loss, YAxis::Robust)];
     for (area, (name, pick, axis)) in panels[1..].iter().zip(losses) {
@@ -701,15 +714,7 @@ where
     let Some(first) = runs.first() else {
         return Ok(());
     };
-    let phases = &first.spec.run.schedule.phases;
-    let episode_bounds = phases.iter().scan(0, |total, p| {
-        *total += p.episodes;
-        Some(*total)
-    });
-    let update_bounds: Vec<usize> = episode_bounds
-        .take(phases.len().saturating_sub(1))
-        .filter_map(|b| first.updates.iter().find(|u| u.episode >= b).map(|u| u.update))
-        .collect();
+    let update_bounds = update_boundaries(first, &phase_boundaries(first));
     let uniform_entropy = uniform_entropy();
     let uniform_value = uniform_soft_value(&first.spec.run.sac);
     let q_label = uniform_value.map(|v| format!("uniform actions, no reward: γ·α·H/(1 − γ) = {v:.1}"));
