@@ -700,7 +700,7 @@ where
 }
 
 /// The critics' values, the policy's entropy and α per update, for the runs that recorded them
-/// (`None` when none did). The entropy panel marks act_dim·ln 2, the most a tanh-squashed
+/// (the caller draws the figure only when at least one did). The entropy panel marks act_dim·ln 2, the most a tanh-squashed
 /// policy on [−1, 1]^act_dim can have (uniform actions); the Q panel γ·α·H/(1 − γ) at that
 /// entropy, the soft value of acting uniformly at random where no reward ever comes.
 fn draw_critic_policy<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, runs: &[&Run], alpha: f64) -> PlotResult
