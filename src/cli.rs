@@ -220,6 +220,11 @@ enum DemosCommand {
         seed: u64,
         #[arg(long, value_enum, default_value = "paper")]
         preset: Preset,
+        /// The expert's variety where it differs from the default, as the keys of a TOML
+        /// table, e.g. 'action_noise = 0.2, start_actions = 10' (keys: pregrasp_jitter, lead,
+        /// max_step, start_actions, start_action_scale, action_noise).
+        #[arg(long, value_parser = parse_variety)]
+        variety: Option<kitchen_sac::demos::expert::ExpertVariety>,
         /// Dataset folder to write.
         #[arg(long)]
         out: PathBuf,
@@ -581,6 +586,17 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
 }
 
+/// `--variety`'s value: the keys of an inline TOML table, validated.
+fn parse_variety(keys: &str) -> Result<kitchen_sac::demos::expert::ExpertVariety, String> {
+    #[derive(serde::Deserialize)]
+    struct Wrapper {
+        variety: kitchen_sac::demos::expert::ExpertVariety,
+    }
+    let wrapper: Wrapper = toml::from_str(&format!("variety = {{ {keys} }}")).map_err(|e| format!("{keys:?}: {}", e.message()))?;
+    wrapper.variety.validate("--variety")?;
+    Ok(wrapper.variety)
+}
+
 fn demos_command(command: DemosCommand) -> anyhow::Result<ExitCode> {
     use kitchen_sac::demos::{d4rl, generate, minari, mjl, npz, DemonstrationSet};
     let load_kitchen = |preset: Preset| -> anyhow::Result<(Arc<KitchenModel>, KitchenConfig)> {
@@ -603,10 +619,10 @@ fn demos_command(command: DemosCommand) -> anyhow::Result<ExitCode> {
         })
     };
     match command {
-        DemosCommand::Generate { task, episodes, seed, preset, out } => {
+        DemosCommand::Generate { task, episodes, seed, preset, variety, out } => {
             let (kitchen, config) = load_kitchen(preset)?;
             let started = std::time::Instant::now();
-            let set = generate::generate(&kitchen, &config, task, episodes, seed)?;
+            let set = generate::generate(&kitchen, &config, task, episodes, seed, &variety.unwrap_or_default())?;
             let id = format!("kitchen-sac/scripted-{}-v0", task.slug());
             let file = minari::write(&set, &out, &id)?;
             println!("wrote {} ({} episodes, {} steps, {:.1} s)", file.display(), episodes, set.total_steps(), started.elapsed().as_secs_f64());
@@ -663,7 +679,7 @@ fn format_inspection(set: &kitchen_sac::demos::DemonstrationSet) -> String {
         out += &format!("read from:     {origin}\n");
     }
     out += &format!(
-        "episodes:      {}\nsteps:         {}\nobservation:   {} values (59 + goal {} + goal {})\nsuccess rate:  {:.1} % ({} of {})\nreturn:        mean {:.3}, min {:.3}, max {:.3}\nlength:        mean {:.1}, min {}, max {}\ncontent hash:  {}\n",
+        "episodes:      {}\nsteps:         {}\nobservation:   {} values (59 + goal {} + goal {})\nsuccess rate:  {:.1} % ({} of {})\nreturn:        mean {:.3}, min {:.3}, max {:.3}\nlength:        mean {:.1}, min {}, max {}\narm spread:    {:.4} rad (std of the robot's joint positions across episodes at the same step, mean over joints and steps)\ncontent hash:  {}\n",
         s.episodes,
         s.steps,
         set.width(),
@@ -678,6 +694,7 @@ fn format_inspection(set: &kitchen_sac::demos::DemonstrationSet) -> String {
         s.length_mean,
         s.length_min,
         s.length_max,
+        s.arm_spread,
         set.content_hash()
     );
     for note in &p.notes {

@@ -292,7 +292,7 @@ pub fn dry_run(experiment: &Experiment, options: &SweepOptions) -> String {
     }
     for (task, description) in &sets {
         let cached = runs.iter().find(|s| s.task == *task && s.demos.is_some()).and_then(|s| match &s.demos {
-            Some(DemoSource::Scripted { episodes, seed }) => Some(options.cache.scripted_path(&s.env, *task, *episodes, *seed)),
+            Some(DemoSource::Scripted { episodes, seed, variety }) => Some(options.cache.scripted_path(&s.env, *task, *episodes, *seed, variety)),
             _ => None,
         });
         let state = match cached {

@@ -14,6 +14,7 @@ use std::process::Command;
 use std::sync::Arc;
 
 use kitchen_sac::demos::minari::{self, Selection};
+use kitchen_sac::demos::expert::ExpertVariety;
 use kitchen_sac::demos::source::{Cache, CacheOutcome, DemoSource};
 use kitchen_sac::demos::{d4rl, generate, mjl, npz, DemonstrationSet, Episode};
 use kitchen_sac::env::kitchen::{KitchenConfig, KitchenEnv, KitchenModel, ObservationLayout, Preset, Task};
@@ -209,23 +210,51 @@ fn missing_and_truncated_files_are_named() {
 fn scripted_sets_are_cached_by_content() {
     let (kitchen, config) = gymnasium_kitchen();
     let cache = Cache::at(scratch("cache"));
-    let (first, outcome) = cache.scripted(&kitchen, &config, Task::LightSwitch, 3, 9).unwrap();
+    let (first, outcome) = cache.scripted(&kitchen, &config, Task::LightSwitch, 3, 9, &ExpertVariety::default()).unwrap();
     assert_eq!(outcome, CacheOutcome::Generated);
-    let (second, outcome) = cache.scripted(&kitchen, &config, Task::LightSwitch, 3, 9).unwrap();
+    let (second, outcome) = cache.scripted(&kitchen, &config, Task::LightSwitch, 3, 9, &ExpertVariety::default()).unwrap();
     assert_eq!(outcome, CacheOutcome::Hit);
     assert_eq!(first, second);
-    let direct = generate::generate(&kitchen, &config, Task::LightSwitch, 3, 9).unwrap();
+    let direct = generate::generate(&kitchen, &config, Task::LightSwitch, 3, 9, &ExpertVariety::default()).unwrap();
     assert_eq!(direct.episodes(), first.episodes(), "the cache stores exactly what the generator makes");
     assert!(first.provenance().synthetic && first.stats().success_rate == 1.0);
-    let other = Cache::scripted_key(&config, Task::LightSwitch, 3, 10);
-    assert_ne!(other, Cache::scripted_key(&config, Task::LightSwitch, 3, 9));
+    let other = Cache::scripted_key(&config, Task::LightSwitch, 3, 10, &ExpertVariety::default());
+    assert_ne!(other, Cache::scripted_key(&config, Task::LightSwitch, 3, 9, &ExpertVariety::default()));
 
     let source: DemoSource = toml_like(r#"{"source": "scripted", "episodes": 3, "seed": 9}"#);
     let loaded = source.load(&kitchen, &config, Task::LightSwitch, &cache).unwrap();
     assert_eq!(loaded.content_hash(), first.content_hash());
-    assert!(DemoSource::Scripted { episodes: 0, seed: 0 }.validate("demos").unwrap_err().contains("`demos.episodes` = 0"));
+    assert!(DemoSource::Scripted { episodes: 0, seed: 0, variety: ExpertVariety::default() }.validate("demos").unwrap_err().contains("`demos.episodes` = 0"));
     let missing = DemoSource::Minari { path: fixture("nowhere") };
     assert!(missing.validate("demos").unwrap_err().contains("`demos.path`"));
+}
+
+#[test]
+fn a_wider_expert_variety_makes_a_wider_set_under_its_own_key() {
+    let (kitchen, config) = gymnasium_kitchen();
+    let task = Task::SlideCabinet;
+    let wide = ExpertVariety { pregrasp_jitter: 0.03, start_actions: 12, start_action_scale: 0.6, action_noise: 0.15, ..ExpertVariety::default() };
+    let narrow = generate::generate(&kitchen, &config, task, 6, 0, &ExpertVariety::default()).unwrap();
+    let wider = generate::generate(&kitchen, &config, task, 6, 0, &wide).unwrap();
+    assert_ne!(narrow.content_hash(), wider.content_hash());
+    let (narrow_spread, wide_spread) = (narrow.stats().arm_spread, wider.stats().arm_spread);
+    assert!(wide_spread > 1.5 * narrow_spread, "arm spread: default {narrow_spread}, wider {wide_spread}");
+    assert!(wider.provenance().notes.iter().any(|n| n.starts_with("expert variety: pre-grasp jitter ±0.03 m")), "{:?}", wider.provenance().notes);
+    assert!(!narrow.provenance().notes.iter().any(|n| n.starts_with("expert variety")));
+    assert_ne!(Cache::scripted_key(&config, task, 6, 0, &wide), Cache::scripted_key(&config, task, 6, 0, &ExpertVariety::default()));
+
+    // Configuration: keys left out keep their defaults, the default is left out of config.json,
+    // and a bad bound is named.
+    let source: DemoSource = toml_like(r#"{"source": "scripted", "episodes": 3, "variety": {"action_noise": 0.15}}"#);
+    let DemoSource::Scripted { variety, .. } = &source else { panic!("{source:?}") };
+    assert_eq!(*variety, ExpertVariety { action_noise: 0.15, ..ExpertVariety::default() });
+    assert!(source.describe().contains("action noise σ = 0.15"), "{}", source.describe());
+    let plain = DemoSource::Scripted { episodes: 3, seed: 0, variety: ExpertVariety::default() };
+    assert_eq!(serde_json::to_string(&plain).unwrap(), r#"{"source":"scripted","episodes":3,"seed":0}"#);
+    assert!(serde_json::from_str::<DemoSource>(r#"{"source": "scripted", "episodes": 3, "variety": {"noise": 0.1}}"#).is_err());
+    let backwards = DemoSource::Scripted { episodes: 3, seed: 0, variety: ExpertVariety { lead: [0.05, 0.01], ..ExpertVariety::default() } };
+    let err = backwards.validate("demos").unwrap_err();
+    assert!(err.contains("`demos.variety.lead` = [0.05, 0.01]"), "{err}");
 }
 
 fn toml_like(json: &str) -> DemoSource {
@@ -253,4 +282,14 @@ fn demos_generate_and_inspect_commands() {
     let bad = Command::new(BIN).args(["demos", "inspect", "--format", "paper-npz"]).arg(fixture("human_memory_nan.npz")).output().unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("give --task"), "{}", String::from_utf8_lossy(&bad.stderr));
+
+    let backwards = Command::new(BIN)
+        .args(["demos", "generate", "--task", "slide-cabinet", "--episodes", "2", "--variety", "max_step = [0.03, 0.02]", "--out"])
+        .arg(dir.join("never"))
+        .output()
+        .unwrap();
+    assert!(!backwards.status.success());
+    let stderr = String::from_utf8_lossy(&backwards.stderr);
+    assert!(stderr.contains("`--variety.max_step` = [0.03, 0.02]: expected [low, high]"), "{stderr}");
+    assert!(!dir.join("never").exists());
 }

@@ -144,7 +144,7 @@ fn a_schedule_that_needs_demonstrations_without_any_is_an_error() {
 fn kitchen_demonstrations() -> DemonstrationSet {
     let config = KitchenConfig::preset(Preset::Paper, vec![Task::Microwave]);
     let kitchen = std::sync::Arc::new(KitchenModel::load_default(config.gravity).unwrap());
-    generate::generate(&kitchen, &config, Task::Microwave, 2, 0).unwrap()
+    generate::generate(&kitchen, &config, Task::Microwave, 2, 0, &Default::default()).unwrap()
 }
 
 #[test]

@@ -10,7 +10,7 @@ use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use super::expert::ScriptedExpert;
+use super::expert::{ExpertVariety, ScriptedExpert};
 use super::set::{DemonstrationSet, Episode, Provenance};
 use crate::env::kitchen::{KitchenConfig, KitchenEnv, KitchenModel, ObservationLayout, Task};
 use crate::env::Environment;
@@ -48,8 +48,9 @@ pub fn episode_seed(seed: u64, index: usize) -> u64 {
     rng.next_u64()
 }
 
-/// `episodes` successful demonstrations of `task` under `base`'s options.
-pub fn generate(kitchen: &Arc<KitchenModel>, base: &KitchenConfig, task: Task, episodes: usize, seed: u64) -> Result<DemonstrationSet, GenerateError> {
+/// `episodes` successful demonstrations of `task` under `base`'s options, by the expert with
+/// `variety`.
+pub fn generate(kitchen: &Arc<KitchenModel>, base: &KitchenConfig, task: Task, episodes: usize, seed: u64, variety: &ExpertVariety) -> Result<DemonstrationSet, GenerateError> {
     if episodes == 0 {
         return Err(GenerateError::NoEpisodes(task));
     }
@@ -61,7 +62,7 @@ pub fn generate(kitchen: &Arc<KitchenModel>, base: &KitchenConfig, task: Task, e
         let batch = (episodes - kept.len()).max(2).min(max_attempts - attempts);
         let results: Vec<Episode> = (attempts..attempts + batch)
             .into_par_iter()
-            .map(|i| run_episode(kitchen, &config, task, episode_seed(seed, i)))
+            .map(|i| run_episode(kitchen, &config, task, episode_seed(seed, i), variety))
             .collect::<anyhow::Result<_>>()?;
         attempts += batch;
         kept.extend(results.into_iter().filter(Episode::is_success));
@@ -70,6 +71,13 @@ pub fn generate(kitchen: &Arc<KitchenModel>, base: &KitchenConfig, task: Task, e
         return Err(GenerateError::TooFewSuccesses { task, solved: kept.len(), attempts, wanted: episodes });
     }
     kept.truncate(episodes);
+    let mut notes = vec![
+        format!("environment options: {}", serde_json::to_string(&config).expect("config serialises")),
+        format!("kept the first {episodes} successful episodes of {attempts} attempted"),
+    ];
+    if !variety.is_default() {
+        notes.push(format!("expert variety: {}", variety.describe()));
+    }
     let provenance = Provenance {
         source: "scripted".into(),
         synthetic: true,
@@ -77,17 +85,14 @@ pub fn generate(kitchen: &Arc<KitchenModel>, base: &KitchenConfig, task: Task, e
         generator: GENERATOR.into(),
         seed: Some(seed),
         origin: None,
-        notes: vec![
-            format!("environment options: {}", serde_json::to_string(&config).expect("config serialises")),
-            format!("kept the first {episodes} successful episodes of {attempts} attempted"),
-        ],
+        notes,
     };
     DemonstrationSet::new(task, provenance, kept).map_err(|e| GenerateError::Other(e.into()))
 }
 
-fn run_episode(kitchen: &Arc<KitchenModel>, config: &KitchenConfig, task: Task, seed: u64) -> anyhow::Result<Episode> {
+fn run_episode(kitchen: &Arc<KitchenModel>, config: &KitchenConfig, task: Task, seed: u64, variety: &ExpertVariety) -> anyhow::Result<Episode> {
     let mut env = KitchenEnv::with_model(kitchen.clone(), config.clone())?;
-    let mut expert = ScriptedExpert::new(&env, task)?;
+    let mut expert = ScriptedExpert::with_variety(&env, task, variety.clone())?;
     let (mut observation, _) = env.reset(Some(seed));
     expert.begin_episode(&env, seed);
     let mut episode = Episode::starting_at(observation.clone(), Some(seed));

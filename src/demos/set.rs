@@ -108,6 +108,11 @@ pub struct SetStats {
     pub length_mean: f64,
     pub length_min: usize,
     pub length_max: usize,
+    /// How far the episodes' arms are apart at the same step: the standard deviation across
+    /// episodes of each of the robot's 9 joint positions (arm and fingers: observation 0–8) at step t, averaged over
+    /// the joints and over the steps every episode has (rad; 0 for a single episode). A narrow
+    /// set (every episode on one path) has a small spread, whatever its length.
+    pub arm_spread: f64,
 }
 
 impl DemonstrationSet {
@@ -188,7 +193,28 @@ impl DemonstrationSet {
             length_mean: lengths.iter().sum::<usize>() as f64 / n,
             length_min: lengths.iter().copied().min().unwrap_or(0),
             length_max: lengths.iter().copied().max().unwrap_or(0),
+            arm_spread: self.arm_spread(),
         }
+    }
+
+    /// See [`SetStats::arm_spread`].
+    fn arm_spread(&self) -> f64 {
+        let n = self.episodes.len();
+        let shortest = self.episodes.iter().map(Episode::len).min().unwrap_or(0);
+        if n < 2 {
+            return 0.0;
+        }
+        let width = self.width();
+        let mut total = 0.0;
+        for t in 0..=shortest {
+            for joint in 0..ROBOT_DOFS {
+                let values = self.episodes.iter().map(|e| e.observations[t * width + joint]);
+                let mean = values.clone().sum::<f64>() / n as f64;
+                let variance = values.map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+                total += variance.sqrt();
+            }
+        }
+        total / ((shortest + 1) * ROBOT_DOFS) as f64
     }
 
     /// SHA-256 of the task and every number of every episode (not the provenance): two sets

@@ -2,8 +2,10 @@
 //!
 //! `{ source = "scripted", episodes = N, seed = S }` is the embedded default: the set is made
 //! by the scripted expert on first use and kept in the cache under a content key (the
-//! generator, the crate and MuJoCo versions, the environment options, task, count and seed), so
-//! a fresh machine needs no data and a second run reuses the set. The other sources read a
+//! generator, the crate and MuJoCo versions, the environment options, task, count and seed, and
+//! the expert's variety where it is not the default), so a fresh machine needs no data and a
+//! second run reuses the set. `variety = { … }` widens or narrows the expert's episodes (see
+//! [`ExpertVariety`]); left out, it is the default, and a run's `config.json` leaves it out too. The other sources read a
 //! user's file (`minari`, `d4rl`, `mjl`, `paper-npz`).
 //!
 //! Not for: the formats themselves (sibling modules).
@@ -14,6 +16,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+use super::expert::ExpertVariety;
 use super::generate::{demo_config, generate, GENERATOR};
 use super::minari::{self, Selection};
 use super::set::DemonstrationSet;
@@ -29,6 +32,8 @@ pub enum DemoSource {
         episodes: usize,
         #[serde(default)]
         seed: u64,
+        #[serde(default, skip_serializing_if = "ExpertVariety::is_default")]
+        variety: ExpertVariety,
     },
     /// A Minari dataset folder or its `main_data.hdf5` (e.g. `D4RL/kitchen/complete-v2`).
     Minari { path: PathBuf },
@@ -44,7 +49,8 @@ impl DemoSource {
     /// A one-line description for dry runs and reports.
     pub fn describe(&self) -> String {
         match self {
-            DemoSource::Scripted { episodes, seed } => format!("{episodes} scripted (synthetic) episodes, seed {seed}"),
+            DemoSource::Scripted { episodes, seed, variety } if variety.is_default() => format!("{episodes} scripted (synthetic) episodes, seed {seed}"),
+            DemoSource::Scripted { episodes, seed, variety } => format!("{episodes} scripted (synthetic) episodes, seed {seed}, expert variety: {}", variety.describe()),
             DemoSource::Minari { path } => format!("Minari dataset {}", path.display()),
             DemoSource::D4rl { path } => format!("D4RL file {} (replayed)", path.display()),
             DemoSource::Mjl { path } => format!("Relay logs {} (replayed)", path.display()),
@@ -56,7 +62,7 @@ impl DemoSource {
     pub fn validate(&self, key: &str) -> Result<(), String> {
         match self {
             DemoSource::Scripted { episodes: 0, .. } => Err(format!("`{key}.episodes` = 0: expected at least one demonstration episode")),
-            DemoSource::Scripted { .. } => Ok(()),
+            DemoSource::Scripted { variety, .. } => variety.validate(&format!("{key}.variety")),
             DemoSource::Minari { path } | DemoSource::D4rl { path } | DemoSource::Mjl { path } | DemoSource::PaperNpz { path } => {
                 if path.exists() {
                     Ok(())
@@ -70,7 +76,7 @@ impl DemoSource {
     /// Loads (or generates, or takes from the cache) the set for `task` under `base`'s options.
     pub fn load(&self, kitchen: &Arc<KitchenModel>, base: &KitchenConfig, task: Task, cache: &Cache) -> Result<DemonstrationSet, DemoError> {
         match self {
-            DemoSource::Scripted { episodes, seed } => cache.scripted(kitchen, base, task, *episodes, *seed).map(|(set, _)| set),
+            DemoSource::Scripted { episodes, seed, variety } => cache.scripted(kitchen, base, task, *episodes, *seed, variety).map(|(set, _)| set),
             DemoSource::Minari { path } => minari::read(path, task, Selection::UntilTaskCompleted),
             DemoSource::D4rl { path } => d4rl::read(path, kitchen, base, task, 0),
             DemoSource::Mjl { path } => mjl::read(path, kitchen, base, task, 0),
@@ -115,10 +121,11 @@ impl Cache {
         &self.dir
     }
 
-    /// The content key of a scripted set.
-    pub fn scripted_key(base: &KitchenConfig, task: Task, episodes: usize, seed: u64) -> String {
+    /// The content key of a scripted set. The default variety is left out of it, so the sets
+    /// cached before the variety was an option keep their keys.
+    pub fn scripted_key(base: &KitchenConfig, task: Task, episodes: usize, seed: u64, variety: &ExpertVariety) -> String {
         let config = demo_config(base, task);
-        let description = serde_json::json!({
+        let mut description = serde_json::json!({
             "generator": GENERATOR,
             "crate": env!("CARGO_PKG_VERSION"),
             "mujoco": crate::sim::library_version(),
@@ -127,19 +134,22 @@ impl Cache {
             "episodes": episodes,
             "seed": seed,
         });
+        if !variety.is_default() {
+            description["variety"] = serde_json::to_value(variety).expect("a variety serialises");
+        }
         format!("{:x}", Sha256::digest(description.to_string().as_bytes()))
     }
 
     /// The dataset folder a scripted set is cached in.
-    pub fn scripted_path(&self, base: &KitchenConfig, task: Task, episodes: usize, seed: u64) -> PathBuf {
-        let key = Self::scripted_key(base, task, episodes, seed);
+    pub fn scripted_path(&self, base: &KitchenConfig, task: Task, episodes: usize, seed: u64, variety: &ExpertVariety) -> PathBuf {
+        let key = Self::scripted_key(base, task, episodes, seed, variety);
         self.dir.join("demos").join(format!("scripted-{}-{episodes}ep-seed{seed}-{}", task.slug(), &key[..16]))
     }
 
     /// The scripted set, from the cache or generated (and then stored).
-    pub fn scripted(&self, kitchen: &Arc<KitchenModel>, base: &KitchenConfig, task: Task, episodes: usize, seed: u64) -> Result<(DemonstrationSet, CacheOutcome), DemoError> {
-        let key = Self::scripted_key(base, task, episodes, seed);
-        let folder = self.scripted_path(base, task, episodes, seed);
+    pub fn scripted(&self, kitchen: &Arc<KitchenModel>, base: &KitchenConfig, task: Task, episodes: usize, seed: u64, variety: &ExpertVariety) -> Result<(DemonstrationSet, CacheOutcome), DemoError> {
+        let key = Self::scripted_key(base, task, episodes, seed, variety);
+        let folder = self.scripted_path(base, task, episodes, seed, variety);
         let key_note = format!("cache key: {key}");
         if folder.exists() {
             let set = minari::read(&folder, task, Selection::AsStored)?;
@@ -148,7 +158,7 @@ impl Cache {
             }
             return Err(DemoError::new(&folder, None, "a cached set whose key does not match its name; delete the folder to regenerate it"));
         }
-        let mut set = generate(kitchen, base, task, episodes, seed).map_err(|e| DemoError::new(&folder, None, e.to_string()))?;
+        let mut set = generate(kitchen, base, task, episodes, seed, variety).map_err(|e| DemoError::new(&folder, None, e.to_string()))?;
         set = set.with_note(key_note);
         let parent = folder.parent().expect("cache folders have a parent");
         std::fs::create_dir_all(parent).map_err(|e| DemoError::io(parent, e))?;

@@ -13,9 +13,13 @@
 //!   horizontal handle bar; the kettle is lifted 4 cm and carried towards its goal burner.
 //!
 //! If the object slips out of the fingers while moving, the machine goes back to the approach
-//! and takes hold again. Variety comes from the seed: up to three random arm actions before the
-//! machine starts (the start pose), jitter of the pre-grasp point (a waypoint), of the step cap
-//! and of the lead (how far ahead of the object the target is set): the speeds.
+//! and takes hold again. Variety comes from the seed, within the bounds of an [`ExpertVariety`]:
+//! a few random arm actions before the machine starts (the start pose), jitter of the pre-grasp
+//! point (a waypoint), of the step cap and of the lead (how far ahead of the object the target
+//! is set): the speeds; and, off by default, Gaussian noise on every action the expert executes
+//! (DART-style: the controller, closed-loop, corrects what the noise pushes aside, so the
+//! episodes pass through states a noiseless expert never visits; the demonstrations record the
+//! action as executed, noise included, so every transition is one the environment really made).
 //!
 //! The expert acts only through the environment's action interface (normalised joint
 //! velocities), so its transitions are exactly what an agent would see. It reads the simulation
@@ -25,6 +29,8 @@ pub mod controller;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
 
 use controller::{CartesianController, Pose};
 use crate::env::kitchen::{KitchenEnv, Task, ROBOT_DOFS};
@@ -114,6 +120,86 @@ enum Stage {
     Release,
 }
 
+/// How much the expert's episodes differ from one another: each bound is what one episode's
+/// seed draws within (uniformly). The default is the expert every committed result used; a set
+/// made with another variety is cached under its own key.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ExpertVariety {
+    /// Half-width (m) of the uniform offset of the pre-grasp waypoint along each axis.
+    pub pregrasp_jitter: f64,
+    /// Range (m) of the lead: how far ahead of the object the target is set while moving it.
+    pub lead: [f64; 2],
+    /// Range (m) of the controller's cap on one step's Cartesian move: the speed.
+    pub max_step: [f64; 2],
+    /// Most random arm actions an episode starts with (each episode draws 0 to this many).
+    pub start_actions: usize,
+    /// Bound of each joint's value in those random start actions (normalised, ≤ 1).
+    pub start_action_scale: f64,
+    /// Standard deviation of the Gaussian noise added to every action the expert executes
+    /// (normalised units; the sum is clipped to [−1, 1]). 0 = none.
+    pub action_noise: f64,
+}
+
+impl Default for ExpertVariety {
+    fn default() -> ExpertVariety {
+        ExpertVariety { pregrasp_jitter: 0.01, lead: [0.035, 0.045], max_step: [0.025, 0.035], start_actions: 3, start_action_scale: 0.3, action_noise: 0.0 }
+    }
+}
+
+impl ExpertVariety {
+    pub fn is_default(&self) -> bool {
+        *self == ExpertVariety::default()
+    }
+
+    /// Checks every bound; an error names the key under `key` (e.g. `demos.variety`) and what
+    /// was expected.
+    pub fn validate(&self, key: &str) -> Result<(), String> {
+        let finite_at_least_zero = |name: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(format!("`{key}.{name}` = {v}: expected a finite value ≥ 0"))
+            }
+        };
+        finite_at_least_zero("pregrasp_jitter", self.pregrasp_jitter)?;
+        finite_at_least_zero("action_noise", self.action_noise)?;
+        if self.start_actions > 500 {
+            return Err(format!("`{key}.start_actions` = {}: expected at most 500 (a demonstration episode's length)", self.start_actions));
+        }
+        for (name, [low, high]) in [("lead", self.lead), ("max_step", self.max_step)] {
+            if !(low.is_finite() && high.is_finite() && low > 0.0 && low <= high) {
+                return Err(format!("`{key}.{name}` = [{low}, {high}]: expected [low, high] with 0 < low ≤ high (metres)"));
+            }
+        }
+        if !(self.start_action_scale.is_finite() && (0.0..=1.0).contains(&self.start_action_scale)) {
+            return Err(format!("`{key}.start_action_scale` = {}: expected a value in [0, 1] (actions are normalised)", self.start_action_scale));
+        }
+        Ok(())
+    }
+
+    /// A one-line description for reports; empty for the default.
+    pub fn describe(&self) -> String {
+        if self.is_default() {
+            return String::new();
+        }
+        format!(
+            "pre-grasp jitter ±{} m, lead {}–{} m, step cap {}–{} m, ≤ {} start actions within ±{}, action noise σ = {}",
+            self.pregrasp_jitter, self.lead[0], self.lead[1], self.max_step[0], self.max_step[1], self.start_actions, self.start_action_scale, self.action_noise
+        )
+    }
+}
+
+/// A uniform draw in `[low, high)`, or `low` without a draw when the range is empty (so a zero
+/// jitter is allowed and the default's draws stay those of the first expert).
+fn draw(rng: &mut ChaCha8Rng, low: f64, high: f64) -> f64 {
+    if high > low {
+        rng.random_range(low..high)
+    } else {
+        low
+    }
+}
+
 /// Errors building an expert.
 #[derive(Debug, thiserror::Error)]
 pub enum ExpertError {
@@ -135,8 +221,11 @@ pub struct ScriptedExpert {
     start_hold_height: f64,
     jitter: [f64; 3],
     lead: f64,
-    /// Random actions the episode starts with (0 to 3 steps).
+    /// Random actions the episode starts with.
     wander: Vec<[f64; ROBOT_DOFS]>,
+    variety: ExpertVariety,
+    /// The episode's stream of action noise (drawn only when `variety.action_noise` > 0).
+    noise: ChaCha8Rng,
 }
 
 const OPEN: f64 = 0.04;
@@ -171,7 +260,12 @@ fn unit(a: &[f64; 3]) -> [f64; 3] {
 }
 
 impl ScriptedExpert {
+    /// The expert with the default variety.
     pub fn new(env: &KitchenEnv, task: Task) -> Result<ScriptedExpert, ExpertError> {
+        Self::with_variety(env, task, ExpertVariety::default())
+    }
+
+    pub fn with_variety(env: &KitchenEnv, task: Task, variety: ExpertVariety) -> Result<ScriptedExpert, ExpertError> {
         let strategy = strategy(task);
         let model = env.kitchen().model();
         let joint = model.joint(strategy.joint)?;
@@ -189,16 +283,25 @@ impl ScriptedExpert {
             jitter: [0.0; 3],
             lead: 0.04,
             wander: Vec::new(),
+            variety,
+            noise: ChaCha8Rng::seed_from_u64(0),
         })
     }
 
     /// Call after `env.reset`: starts a new episode, with the seed's variety.
     pub fn begin_episode(&mut self, env: &KitchenEnv, seed: u64) {
+        let v = &self.variety;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        self.jitter = std::array::from_fn(|_| rng.random_range(-0.01..0.01));
-        self.lead = rng.random_range(0.035..0.045);
-        self.controller.max_step = rng.random_range(0.025..0.035);
-        self.wander = (0..rng.random_range(0..4)).map(|_| std::array::from_fn(|_| rng.random_range(-0.3..0.3))).collect();
+        self.jitter = std::array::from_fn(|_| draw(&mut rng, -v.pregrasp_jitter, v.pregrasp_jitter));
+        self.lead = draw(&mut rng, v.lead[0], v.lead[1]);
+        self.controller.max_step = draw(&mut rng, v.max_step[0], v.max_step[1]);
+        // An i32 draw, as the first expert's (its type decides how many random bits are used).
+        let wander_steps = rng.random_range(0..v.start_actions as i32 + 1);
+        self.wander = (0..wander_steps).map(|_| std::array::from_fn(|_| draw(&mut rng, -v.start_action_scale, v.start_action_scale))).collect();
+        // Its own stream (stream 1 of the episode's seed): the noise does not shift the draws
+        // above, so a noisy set's episodes keep the start poses and speeds of the noiseless one.
+        self.noise = ChaCha8Rng::seed_from_u64(seed);
+        self.noise.set_stream(1);
         self.stage = Stage::PreGrasp;
         self.steps = 0;
         self.start_rotation = rotate(&[0.0, 1.0, 0.0], wrist_roll(self.strategy.motion), &self.controller.pose(env).rotation);
@@ -217,8 +320,21 @@ impl ScriptedExpert {
         }
     }
 
-    /// The next action, given the environment and its latest observation.
+    /// The next action to execute, given the environment and its latest observation: the
+    /// machine's action plus the variety's action noise, if any.
     pub fn act(&mut self, env: &KitchenEnv, observation: &[f64]) -> [f64; ROBOT_DOFS] {
+        let mut action = self.planned_action(env, observation);
+        if self.variety.action_noise > 0.0 {
+            for a in &mut action {
+                let z: f64 = StandardNormal.sample(&mut self.noise);
+                *a = (*a + self.variety.action_noise * z).clamp(-1.0, 1.0);
+            }
+        }
+        action
+    }
+
+    /// The machine's own action, without noise.
+    fn planned_action(&mut self, env: &KitchenEnv, observation: &[f64]) -> [f64; ROBOT_DOFS] {
         // A few random arm actions first, so episodes start from different poses.
         if self.steps < self.wander.len() {
             let mut action = self.wander[self.steps];
