@@ -39,6 +39,7 @@ use std::sync::Once;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use crate::demos::source::DemoSource;
 use crate::env::kitchen::Task;
 use crate::experiment::RunSpec;
 use crate::metrics::{column, read_parquet, read_table};
@@ -1235,7 +1236,14 @@ Actor-Critic* (code <https://github.com/keivalya/arm-manipulation-behavior-cloni
     out += &backend_section(runs);
     let mut sources: Vec<String> = runs
         .iter()
-        .filter_map(|r| r.manifest.demonstrations.as_ref().map(|d| format!("{}: {} — {} ({} episodes, {} transitions, content hash {}){}", r.spec.task, d.source, d.generator, d.episodes, d.transitions, &d.content_hash[..16], if d.synthetic { " — **SYNTHETIC** scripted demonstrations, not the paper's human teleoperation" } else { "" })))
+        .filter_map(|r| {
+            // A set made by the expert with another variety than the default says which.
+            let variety = match &r.spec.demos {
+                Some(DemoSource::Scripted { variety, .. }) if !variety.is_default() => format!(", expert variety: {}", variety.describe()),
+                _ => String::new(),
+            };
+            r.manifest.demonstrations.as_ref().map(|d| format!("{}: {} — {} ({} episodes, {} transitions{variety}, content hash {}){}", r.spec.task, d.source, d.generator, d.episodes, d.transitions, &d.content_hash[..16], if d.synthetic { " — **SYNTHETIC** scripted demonstrations, not the paper's human teleoperation" } else { "" }))
+        })
         .collect();
     sources.sort();
     sources.dedup();

@@ -142,6 +142,8 @@ pub struct Manifest {
     pub episodes: usize,
     pub env_steps: usize,
     pub updates: usize,
+    /// Seconds of training, across resumptions (the last episode's `wall_seconds`; manifests
+    /// written before this was so give only the last process's time).
     pub wall_seconds: f64,
     /// Threads of the run's own pool (0 in manifests written before they were recorded).
     #[serde(default)]
@@ -943,7 +945,9 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
     manifest.episodes = records.episodes.len();
     manifest.env_steps = records.episodes.last().map_or(0, |e| e.env_steps);
     manifest.updates = records.updates.len();
-    manifest.wall_seconds = started.elapsed().as_secs_f64();
+    // The whole run's time, across resumptions: the episodes' clock carries on from a
+    // checkpoint, this process's does not.
+    manifest.wall_seconds = records.episodes.last().map_or_else(|| started.elapsed().as_secs_f64(), |e| e.wall_seconds);
     manifest.ended = Some(now());
     match result {
         Ok(RunOutcome::Done { .. }) => manifest.status = RunStatus::Done,

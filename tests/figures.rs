@@ -22,6 +22,7 @@ warmup_transitions = 20
 [demos]
 source = "scripted"
 episodes = 2
+variety = { action_noise = 0.05 }
 [methods.sac]
 phases = [{ episodes = 3, expert_ratio = 0.0 }]
 [methods.sac-demos]
@@ -94,6 +95,7 @@ fn figures_of_a_sweep() {
     // The report's table: one row per (task, method), means over seeds from summary.csv.
     let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
     assert!(report.contains("**SYNTHETIC**"), "the demonstrations are labelled synthetic");
+    assert!(report.contains("expert variety: pre-grasp jitter ±0.01 m, lead 0.035–0.045 m, step cap 0.025–0.035 m, ≤ 3 start actions within ±0.3, action noise σ = 0.05"), "the expert's variety is named: {report}");
     let summary = std::fs::read_to_string(folder.join("summary.csv")).unwrap();
     let mut lines = summary.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
