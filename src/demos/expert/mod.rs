@@ -265,6 +265,8 @@ impl ScriptedExpert {
         Self::with_variety(env, task, ExpertVariety::default())
     }
 
+    /// The expert whose episodes vary within `variety` (checked by [`ExpertVariety::validate`]
+    /// where a configuration is read; an empty range draws its low end).
     pub fn with_variety(env: &KitchenEnv, task: Task, variety: ExpertVariety) -> Result<ScriptedExpert, ExpertError> {
         let strategy = strategy(task);
         let model = env.kitchen().model();
