@@ -5,8 +5,8 @@
 //! generator, the crate and MuJoCo versions, the environment options, task, count and seed, and
 //! the expert's variety where it is not the default), so a fresh machine needs no data and a
 //! second run reuses the set. `variety = { … }` widens or narrows the expert's episodes (see
-//! [`ExpertVariety`]); left out, it is the default, and a run's `config.json` leaves it out too. The other sources read a
-//! user's file (`minari`, `d4rl`, `mjl`, `paper-npz`).
+//! [`ExpertVariety`]); left out, it is the default, and a run's `config.json` leaves it out too.
+//! The other sources read a user's file (`minari`, `d4rl`, `mjl`, `paper-npz`).
 //!
 //! Not for: the formats themselves (sibling modules).
 
