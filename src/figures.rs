@@ -9,7 +9,8 @@
 //! - Critic-and-policy figures, one per (method, task): the mini-batches' mean min Q, the
 //!   policy's entropy and α per update, smoothed the same way, with the marks that tell a
 //!   reward-driven critic from one that only carries the entropy bonus (the entropy of uniform
-//!   actions, and with a fixed α their soft value where no reward comes).
+//!   actions, and with a fixed α their soft value where no reward comes). The Q panel turns
+//!   logarithmic when a critic runs away by orders of magnitude (see `runaway_axis`).
 //! - Comparison figures, one per task: the success rate over the last 50 episodes against
 //!   episodes and against env steps, one line per method (mean over seeds) with a 95 % bootstrap
 //!   band across seeds.
@@ -491,6 +492,24 @@ enum YAxis {
     Robust,
 }
 
+/// The axis for a series that stays on one scale while a run learns but can run away by orders
+/// of magnitude (the critics' mean Q: ~60–80 on a learning run, 5e8 on a diverging one, where a
+/// linear axis draws the learning part as a flat line at 0): logarithmic when the 1st percentile
+/// is positive and the 99th more than 1000 times it, else linear clipped to that range.
+fn runaway_axis(values: &[f64]) -> YAxis {
+    match (quantile(values, 0.01), quantile(values, 0.99)) {
+        (Some(p1), Some(p99)) if p1 > 0.0 && p99 > 1e3 * p1 => YAxis::Log,
+        _ => YAxis::Robust,
+    }
+}
+
+/// Whether a linear axis's tick labels should be scientific: where the axis reaches 10⁵ (a plain
+/// "500000000.0" is wider than the label area and is cut at the figure's edge); below that
+/// plotters' own labels, whose precision follows the range, read better.
+fn scientific_ticks(axis_reach: f64) -> bool {
+    axis_reach >= 1e5
+}
+
 /// The `q`-quantile of finite values (nearest rank).
 fn quantile(values: &[f64], q: f64) -> Option<f64> {
     let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
@@ -559,14 +578,18 @@ where
             let curve: Vec<(usize, (f64, f64, f64))> = curve.iter().map(|(x, (m, l, h))| (*x, (clamp(*m), clamp(*l), clamp(*h)))).collect();
             builder.caption(caption, ("sans-serif", 18));
             let mut chart = builder.build_cartesian_2d(0.0..x_max, y_lo..y_hi)?;
-            chart
-                .configure_mesh()
-                .x_desc(x_label)
+            let reach = y_lo.abs().max(y_hi.abs());
+            let scientific = |y: &f64| format!("{y:.1e}");
+            let mut mesh = chart.configure_mesh();
+            mesh.x_desc(x_label)
                 .y_desc(y_label)
                 .x_label_formatter(&|x| format!("{x:.0}"))
                 .label_style(("sans-serif", 13))
-                .axis_desc_style(("sans-serif", 14))
-                .draw()?;
+                .axis_desc_style(("sans-serif", 14));
+            if scientific_ticks(reach) {
+                mesh.y_label_formatter(&scientific);
+            }
+            mesh.draw()?;
             panel_series(&mut chart, &curve, boundaries, seeds, (y_lo, y_hi), reference)
         }
     }
@@ -727,7 +750,9 @@ where
         across_seeds(&per_seed).into_iter().enumerate().map(|(i, v)| (i * stride, v)).collect()
     };
     let seeds = runs.len();
-    panel(&panels[0], "mean min(Q1, Q2) of the mini-batch", "update", &format!("Q ({smoothed})"), &thin(&series(|c| c.mean_q), 1500), &update_bounds, seeds, YAxis::Robust, uniform_value.zip(q_label.as_deref()))?;
+    let mean_q = thin(&series(|c| c.mean_q), 1500);
+    let q_axis = runaway_axis(&mean_q.iter().map(|(_, (m, _, _))| *m).collect::<Vec<f64>>());
+    panel(&panels[0], "mean min(Q1, Q2) of the mini-batch", "update", &format!("Q ({smoothed})"), &mean_q, &update_bounds, seeds, q_axis, uniform_value.zip(q_label.as_deref()))?;
     panel(&panels[1], "policy entropy, −mean log π", "update", &format!("nats ({smoothed})"), &thin(&series(|c| c.entropy), 1500), &update_bounds, seeds, YAxis::Linear, Some((uniform_entropy, &h_label)))?;
     let alpha_title = match first.spec.run.sac.alpha {
         crate::agent::Alpha::Fixed { value } => format!("temperature α (fixed at {value})"),
@@ -1343,4 +1368,27 @@ Share of successful episodes in each phase and over the last 100 episodes: mean 
 ");
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_runaway_series_gets_a_log_axis_and_a_learning_one_a_clipped_linear_one() {
+        let learning: Vec<f64> = (0..1000).map(|i| 60.0 + (i % 20) as f64).collect();
+        assert_eq!(runaway_axis(&learning), YAxis::Robust);
+        let diverging: Vec<f64> = (0..1000).map(|i| 30.0 * 1.02f64.powi(i / 2)).collect();
+        assert_eq!(runaway_axis(&diverging), YAxis::Log);
+        // Negative values have no place on a log axis, however wide the range.
+        let through_zero: Vec<f64> = (0..1000).map(|i| -50.0 + 1e6 * i as f64).collect();
+        assert_eq!(runaway_axis(&through_zero), YAxis::Robust);
+    }
+
+    #[test]
+    fn tick_labels_turn_scientific_where_the_axis_reaches_1e5() {
+        assert!(!scientific_ticks(90.0));
+        assert!(!scientific_ticks(99_999.0));
+        assert!(scientific_ticks(5.2e8));
+    }
 }

@@ -263,6 +263,15 @@ fn a_run_killed_mid_way_continues_from_its_checkpoint() {
     assert!(log.contains("resuming from its checkpoint after episode"), "{log}");
     assert!(log.contains("phase 3/3, success") && log.contains("env steps/s, ETA"), "the progress line says how learning goes: {log}");
     assert_eq!(records(&dir.join("results/long")), finished);
+    // The manifest's time is the whole run's, both processes' (the last episode's clock), not
+    // only the resumed process's.
+    let episodes = std::fs::read_to_string(run_dir(&dir).join("episodes.csv")).unwrap();
+    let last_episode_seconds: f64 = episodes.lines().last().unwrap().split(',').nth(8).unwrap().parse().unwrap();
+    let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir(&dir).join("manifest.json")).unwrap()).unwrap();
+    let manifest_seconds = manifest["wall_seconds"].as_f64().unwrap();
+    let killed_process_seconds: f64 = seen.last().unwrap().split(',').nth(8).unwrap().parse().unwrap();
+    assert!((manifest_seconds - last_episode_seconds).abs() <= 1e-6 * last_episode_seconds, "manifest {manifest_seconds} s, last episode {last_episode_seconds} s");
+    assert!(manifest_seconds > killed_process_seconds, "manifest {manifest_seconds} s, the killed process's last episode {killed_process_seconds} s");
 }
 
 #[test]

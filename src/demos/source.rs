@@ -49,8 +49,14 @@ impl DemoSource {
     /// A one-line description for dry runs and reports.
     pub fn describe(&self) -> String {
         match self {
-            DemoSource::Scripted { episodes, seed, variety } if variety.is_default() => format!("{episodes} scripted (synthetic) episodes, seed {seed}"),
-            DemoSource::Scripted { episodes, seed, variety } => format!("{episodes} scripted (synthetic) episodes, seed {seed}, expert variety: {}", variety.describe()),
+            DemoSource::Scripted { episodes, seed, variety } => {
+                let set = format!("{episodes} scripted (synthetic) episodes, seed {seed}");
+                if variety.is_default() {
+                    set
+                } else {
+                    format!("{set}, expert variety: {}", variety.describe())
+                }
+            }
             DemoSource::Minari { path } => format!("Minari dataset {}", path.display()),
             DemoSource::D4rl { path } => format!("D4RL file {} (replayed)", path.display()),
             DemoSource::Mjl { path } => format!("Relay logs {} (replayed)", path.display()),
