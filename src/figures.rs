@@ -688,6 +688,21 @@ fn update_boundaries(run: &Run, episode_bounds: &[usize]) -> Vec<usize> {
     episode_bounds.iter().filter_map(|&b| run.updates.iter().find(|u| u.episode >= b).map(|u| u.update)).collect()
 }
 
+/// A figure's title across its header, in the largest font up to 22 px that fits the width (an
+/// unfinished run's title, which names the run and its episodes, would be cut at both edges).
+fn title_header<DB: DrawingBackend>(header: &DrawingArea<DB, Shift>, title: &str) -> PlotResult
+where
+    DB::ErrorType: 'static,
+{
+    let room = header.dim_in_pixel().0.saturating_sub(20);
+    let mut size = 22;
+    while size > 12 && header.estimate_text_size(title, &("sans-serif", size).into_text_style(header))?.0 > room {
+        size -= 1;
+    }
+    header.titled(title, ("sans-serif", size))?;
+    Ok(())
+}
+
 /// A loss panel: its name, the column it draws, its y axis.
 type LossPanel = (&'static str, fn(&UpdateRow) -> f64, YAxis);
 
@@ -697,7 +712,7 @@ where
     DB::ErrorType: 'static,
 {
     let (header, body) = root.split_vertically(50);
-    header.titled(title, ("sans-serif", 22))?;
+    title_header(&header, title)?;
     let panels = body.split_evenly((2, 2));
     let seeds = runs.len();
     let episode_bounds = phase_boundaries(runs[0]);
@@ -732,7 +747,7 @@ where
     DB::ErrorType: 'static,
 {
     let (header, body) = root.split_vertically(50);
-    header.titled(title, ("sans-serif", 22))?;
+    title_header(&header, title)?;
     let panels = body.split_evenly((1, 3));
     let runs: Vec<&Run> = runs.iter().copied().filter(|r| r.updates.first().is_some_and(|u| u.critic_policy.is_some())).collect();
     let Some(first) = runs.first() else {
@@ -796,7 +811,7 @@ where
     DB::ErrorType: 'static,
 {
     let (header, body) = root.split_vertically(50);
-    header.titled(title, ("sans-serif", 22))?;
+    title_header(&header, title)?;
     let panels = body.split_evenly((1, 2));
     for (k, area) in panels.iter().enumerate() {
         let by_steps = k == 1;
@@ -1383,6 +1398,25 @@ mod tests {
         // Negative values have no place on a log axis, however wide the range.
         let through_zero: Vec<f64> = (0..1000).map(|i| -50.0 + 1e6 * i as f64).collect();
         assert_eq!(runaway_axis(&through_zero), YAxis::Robust);
+    }
+
+    #[test]
+    fn a_title_too_long_for_its_header_gets_a_smaller_font() {
+        register_font();
+        // The SVG's font-size is the style's size scaled by plotters, so compare two of them.
+        let font_size = |title: &str| -> f64 {
+            let mut svg = String::new();
+            {
+                let header = SVGBackend::with_string(&mut svg, (600, 50)).into_drawing_area();
+                title_header(&header, title).unwrap();
+            }
+            let at = svg.find("font-size=\"").expect("a text element") + "font-size=\"".len();
+            svg[at..].split('"').next().unwrap().parse().unwrap()
+        };
+        let (short, also_short) = (font_size("Paper Figure 8: slide cabinet"), font_size("Paper Figure 7: hinge cabinet"));
+        assert_eq!(short, also_short, "a title that fits keeps the full size");
+        let long = font_size("Paper Figure 7: hinge cabinet, three-phase (synthetic scripted demonstrations), MuJoCo 3.3.7, bf16 — UNFINISHED");
+        assert!(long < short * 0.8, "{long} against {short}");
     }
 
     #[test]
