@@ -510,6 +510,16 @@ fn scientific_ticks(axis_reach: f64) -> bool {
     axis_reach >= 1e5
 }
 
+/// A mean Q in the report: one decimal on a learning run's scale, scientific on a diverged one's
+/// (127651791048.5 reads as a column of digits; 1.28e11 as the divergence it is).
+fn q_cell(q: f64) -> String {
+    if scientific_ticks(q.abs()) {
+        format!("{q:.2e}")
+    } else {
+        format!("{q:.1}")
+    }
+}
+
 /// The `q`-quantile of finite values (nearest rank).
 fn quantile(values: &[f64], q: f64) -> Option<f64> {
     let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
@@ -1229,7 +1239,8 @@ a success is a reward of 1{scale} and ends the episode.
                     return "–".to_string();
                 }
                 let n = values.len() as f64;
-                format!("{:.1} / {:.2}", values.iter().map(|c| c.mean_q).sum::<f64>() / n, values.iter().map(|c| c.entropy).sum::<f64>() / n)
+                let mean_q = values.iter().map(|c| c.mean_q).sum::<f64>() / n;
+                format!("{} / {:.2}", q_cell(mean_q), values.iter().map(|c| c.entropy).sum::<f64>() / n)
             })
             .collect();
         out += &format!("| {} | {} | {} | {} |\n", run.spec.task, run.spec.method.name(), run.spec.seed, cells.join(" | "));
@@ -1424,5 +1435,8 @@ mod tests {
         assert!(!scientific_ticks(90.0));
         assert!(!scientific_ticks(99_999.0));
         assert!(scientific_ticks(5.2e8));
+        assert_eq!(q_cell(75.34), "75.3");
+        assert_eq!(q_cell(127_651_791_048.5), "1.28e11");
+        assert_eq!(q_cell(-3.0e6), "-3.00e6");
     }
 }
