@@ -503,17 +503,18 @@ fn runaway_axis(values: &[f64]) -> YAxis {
     }
 }
 
-/// Whether a linear axis's tick labels should be scientific: where the axis reaches 10⁵ (a plain
-/// "500000000.0" is wider than the label area and is cut at the figure's edge); below that
-/// plotters' own labels, whose precision follows the range, read better.
-fn scientific_ticks(axis_reach: f64) -> bool {
-    axis_reach >= 1e5
+/// Whether numbers of this magnitude are written in scientific notation, on an axis's ticks and
+/// in the report: from 10⁵ on (a plain "500000000.0" is wider than the label area and is cut at
+/// the figure's edge); below that plotters' own labels, whose precision follows the range, and
+/// one decimal read better.
+fn needs_scientific_notation(magnitude: f64) -> bool {
+    magnitude >= 1e5
 }
 
 /// A mean Q in the report: one decimal on a learning run's scale, scientific on a diverged one's
 /// (127651791048.5 reads as a column of digits; 1.28e11 as the divergence it is).
 fn q_cell(q: f64) -> String {
-    if scientific_ticks(q.abs()) {
+    if needs_scientific_notation(q.abs()) {
         format!("{q:.2e}")
     } else {
         format!("{q:.1}")
@@ -596,7 +597,7 @@ where
                 .x_label_formatter(&|x| format!("{x:.0}"))
                 .label_style(("sans-serif", 13))
                 .axis_desc_style(("sans-serif", 14));
-            if scientific_ticks(reach) {
+            if needs_scientific_notation(reach) {
                 mesh.y_label_formatter(&scientific);
             }
             mesh.draw()?;
@@ -1431,10 +1432,10 @@ mod tests {
     }
 
     #[test]
-    fn tick_labels_turn_scientific_where_the_axis_reaches_1e5() {
-        assert!(!scientific_ticks(90.0));
-        assert!(!scientific_ticks(99_999.0));
-        assert!(scientific_ticks(5.2e8));
+    fn numbers_turn_scientific_from_1e5() {
+        assert!(!needs_scientific_notation(90.0));
+        assert!(!needs_scientific_notation(99_999.0));
+        assert!(needs_scientific_notation(5.2e8));
         assert_eq!(q_cell(75.34), "75.3");
         assert_eq!(q_cell(127_651_791_048.5), "1.28e11");
         assert_eq!(q_cell(-3.0e6), "-3.00e6");
