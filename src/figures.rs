@@ -44,6 +44,7 @@ use crate::demos::source::DemoSource;
 use crate::env::kitchen::Task;
 use crate::experiment::RunSpec;
 use crate::metrics::{column, read_parquet, read_table};
+use crate::sweep::RunStatus;
 use polars::prelude::DataType;
 use crate::method::Method;
 use crate::stats::{bootstrap_mean_ci, ema, iqm, mean, stratified_bootstrap_iqm_ci};
@@ -301,7 +302,6 @@ fn in_grid_run(run: &Run, planned: &crate::sweep::GridRun) -> bool {
 
 /// How the runs stand: done, unfinished, ended badly, not started (with a grid).
 fn status_section(runs: &[Run], grid: Option<&crate::sweep::Grid>) -> String {
-    use crate::sweep::RunStatus;
     let count = |pick: fn(RunStatus) -> bool| runs.iter().filter(|r| pick(r.manifest.status)).count();
     let (done, unfinished, bad) = (count(|s| s == RunStatus::Done), count(RunStatus::is_unfinished), count(|s| matches!(s, RunStatus::Diverged | RunStatus::Failed)));
     let mut out = "## Status\n\n".to_string();
@@ -319,10 +319,12 @@ fn status_section(runs: &[Run], grid: Option<&crate::sweep::Grid>) -> String {
     out
 }
 
-/// How an unfinished run stands: still running, or interrupted with a checkpoint to resume.
+/// How an unfinished run stands: still running, or interrupted with a checkpoint to resume (or
+/// without one: checkpoints stay on the machine that wrote them, so a clone reruns it).
 fn unfinished_state(run: &Run) -> &'static str {
     match run.manifest.status {
-        crate::sweep::RunStatus::Interrupted => "interrupted, checkpointed",
+        RunStatus::Interrupted if run.dir.join(crate::sweep::CHECKPOINT).exists() => "interrupted, checkpointed",
+        RunStatus::Interrupted => "interrupted, no checkpoint here (reruns from its start)",
         _ => "running",
     }
 }
@@ -885,6 +887,8 @@ struct FinalScore {
     interval: (f64, f64),
 }
 
+/// Only runs that ended count: an unfinished run's last 100 episodes so far are not its final
+/// success (a three-phase run interrupted in phase II would score its phase-II success).
 fn final_scores(runs: &[Run], resamples: usize) -> Vec<FinalScore> {
     let last_100 = |r: &Run| {
         let tail = &r.episodes[r.episodes.len().saturating_sub(100)..];
@@ -893,7 +897,7 @@ fn final_scores(runs: &[Run], resamples: usize) -> Vec<FinalScore> {
     let mut out = Vec::new();
     for method in Method::ALL {
         let mut per_task: BTreeMap<Task, Vec<f64>> = BTreeMap::new();
-        for run in runs.iter().filter(|r| r.spec.method == method && !r.episodes.is_empty()) {
+        for run in runs.iter().filter(|r| r.spec.method == method && !r.episodes.is_empty() && !r.manifest.status.is_unfinished()) {
             per_task.entry(run.spec.task).or_default().push(last_100(run));
         }
         for (task, scores) in &per_task {
@@ -1028,7 +1032,12 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
         comparisons.push((*task, stem));
     }
     let scores = final_scores(&runs, options.resamples);
-    let final_title = format!("Final success per method and task{demo_label}{}", backend_label(&all_backends));
+    let left_out = runs.iter().filter(|r| r.manifest.status.is_unfinished() && !r.episodes.is_empty()).count();
+    let final_title = format!(
+        "Final success per method and task{demo_label}{}{}",
+        backend_label(&all_backends),
+        if left_out == 0 { String::new() } else { format!(" — ended runs only ({left_out} unfinished left out)") }
+    );
     render!(files, out, "final-success", (1300, 700), |root| draw_final(&root, &final_title, &scores));
 
     let mut snapshots = Vec::new();
@@ -1078,7 +1087,7 @@ fn last_evaluation(dir: &Path, total_episodes: usize) -> Option<(usize, f64)> {
 /// evaluation seeds) of a finished three-phase run's saved policy on `task`, lowest seed
 /// first; PNG only (the frames are pixels). Returns the file and which run and episode it shows.
 fn snapshot_figure(runs: &[Run], number: u32, task: Task, out: &Path) -> anyhow::Result<Option<(PathBuf, String)>> {
-    let mut candidates: Vec<&Run> = runs.iter().filter(|r| r.spec.task == task && r.spec.method == Method::ThreePhase && r.manifest.status == crate::sweep::RunStatus::Done).collect();
+    let mut candidates: Vec<&Run> = runs.iter().filter(|r| r.spec.task == task && r.spec.method == Method::ThreePhase && r.manifest.status == RunStatus::Done).collect();
     candidates.sort_by_key(|r| r.spec.seed);
     for run in candidates {
         let Ok(policy) = crate::policy::Policy::load(&run.dir) else { continue };
@@ -1187,7 +1196,6 @@ fn cell(values: &[f64], resamples: usize) -> String {
     format!("{m:.2} [{lo:.2}, {hi:.2}]")
 }
 
-#[allow(clippy::too_many_arguments)]
 /// The most entropy a tanh-squashed policy on the kitchen's [−1, 1]^9 actions can have: that of
 /// uniform actions, 9 · ln 2 nats.
 fn uniform_entropy() -> f64 {
@@ -1253,6 +1261,7 @@ a success is a reward of 1{scale} and ends the episode.
     out
 }
 
+#[allow(clippy::too_many_arguments)]
 fn report(
     folder: &Path,
     runs: &[Run],
@@ -1268,6 +1277,14 @@ fn report(
     let float = |name: &str| -> anyhow::Result<Vec<Option<f64>>> { Ok(summary.column(name)?.cast(&polars::prelude::DataType::Float64)?.f64()?.iter().collect()) };
     let (tasks, methods) = (text("task")?, text("method")?);
     let columns = [float("phase_1")?, float("phase_2")?, float("phase_3")?, float("last_100")?];
+    let summary_seeds: Vec<Option<u64>> = summary.column("seed")?.cast(&polars::prelude::DataType::UInt64)?.u64()?.iter().collect();
+    let statuses: Vec<RunStatus> = text("status")?
+        .into_iter()
+        .map(|s| {
+            serde_json::from_value(serde_json::Value::String(s.clone()))
+                .map_err(|e| anyhow::anyhow!("{}: status {s:?}: {e}", folder.join("summary.parquet").display()))
+        })
+        .collect::<anyhow::Result<_>>()?;
     let name = folder.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let commits: BTreeMap<String, usize> = runs.iter().fold(BTreeMap::new(), |mut m, r| {
         *m.entry(r.manifest.git_commit.clone()).or_insert(0) += 1;
@@ -1314,7 +1331,7 @@ Actor-Critic* (code <https://github.com/keivalya/arm-manipulation-behavior-cloni
         "
 ## Success rates
 
-Share of successful episodes in each phase and over the last 100 episodes: mean over seeds and its 95 % bootstrap interval ({} resamples), from `summary.csv`. The paper's numbers are its code's logs for three-phase SAC (one unseeded run each, human demonstrations; see `experiments/README.md` in the repository).
+Share of successful episodes in each phase and over the last 100 episodes: mean over the seeds whose runs ended and its 95 % bootstrap interval ({} resamples), from `summary.csv`; an unfinished run is listed beside them with its records so far, and only where no run of a task and method has ended are the cells its records so far. The paper's numbers are its code's logs for three-phase SAC (one unseeded run each, human demonstrations; see `experiments/README.md` in the repository).
 
 ",
         options.resamples
@@ -1328,7 +1345,11 @@ Share of successful episodes in each phase and over the last 100 episodes: mean 
     keys.dedup();
     for (task, method) in &keys {
         let rows: Vec<usize> = (0..tasks.len()).filter(|&i| tasks[i] == *task && methods[i] == *method).collect();
-        let cells: Vec<String> = columns.iter().map(|c| cell(&rows.iter().filter_map(|&i| c[i]).collect::<Vec<_>>(), options.resamples)).collect();
+        // The mean is over the runs that ended; only where none has, over the unfinished ones'
+        // records so far (the seeds cell says which).
+        let (ended, unfinished_rows): (Vec<usize>, Vec<usize>) = rows.iter().partition(|&&i| !statuses[i].is_unfinished());
+        let counted = if ended.is_empty() { &unfinished_rows } else { &ended };
+        let cells: Vec<String> = columns.iter().map(|c| cell(&counted.iter().filter_map(|&i| c[i]).collect::<Vec<_>>(), options.resamples)).collect();
         let paper = match (task.parse::<Task>(), method.as_str()) {
             (Ok(t), "three-phase") => PAPER_THREE_PHASE.iter().find(|(pt, _)| *pt == t).map(|(_, v)| format!("{:.2} / {:.2} / {:.2} / {:.2}", v[0], v[1], v[2], v[3])),
             (Ok(Task::Microwave), m) => PAPER_BASELINES.iter().find(|(pm, _)| pm.name() == m).map(|(_, s)| s.to_string()),
@@ -1343,17 +1364,22 @@ Share of successful episodes in each phase and over the last 100 episodes: mean 
         let unfinished: Vec<String> = runs
             .iter()
             .filter(|r| Ok(r.spec.task) == task.parse::<Task>() && r.spec.method.name() == method && r.manifest.status.is_unfinished())
-            .map(|r| format!("seed {} at {}/{}, {}", r.spec.seed, r.episodes.len(), r.spec.run.schedule.total_episodes(), unfinished_state(r)))
+            .map(|r| {
+                let so_far = match unfinished_rows.iter().find(|&&i| summary_seeds[i] == Some(r.spec.seed)) {
+                    Some(&i) if !ended.is_empty() => {
+                        format!(" — so far {}", columns.iter().map(|c| c[i].map_or("–".to_string(), |v| format!("{v:.2}"))).collect::<Vec<_>>().join(" / "))
+                    }
+                    _ => String::new(),
+                };
+                format!("seed {} at {}/{}, {}{so_far}", r.spec.seed, r.episodes.len(), r.spec.run.schedule.total_episodes(), unfinished_state(r))
+            })
             .collect();
         let planned = grid.map(|g| g.runs.iter().filter(|p| p.task.name() == task.as_str() && p.method == *method).count());
-        let mut seeds = match planned {
-            Some(planned) => format!("{} of {planned}", rows.len()),
-            None => rows.len().to_string(),
-        };
-        if rows.is_empty() {
-            seeds += " (not started)";
-        } else if !unfinished.is_empty() {
-            seeds += &format!(" (**unfinished**: {})", unfinished.join("; "));
+        let of_planned = |n: usize| planned.map_or(n.to_string(), |planned| format!("{n} of {planned}"));
+        let mut seeds = if rows.is_empty() { format!("{} (not started)", of_planned(0)) } else { format!("{} ended", of_planned(ended.len())) };
+        if !unfinished.is_empty() {
+            let note = if ended.is_empty() { "**unfinished**, the cells are records so far" } else { "**unfinished, not in the mean**" };
+            seeds += &format!(" ({note}: {})", unfinished.join("; "));
         }
         out += &format!("| {task} | {method} | {seeds} | {} | {} | {} | {} | {} | {physics} |
 ", cells[0], cells[1], cells[2], cells[3], paper.unwrap_or_else(|| "–".into()));

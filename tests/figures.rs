@@ -108,12 +108,12 @@ fn figures_of_a_sweep() {
             let mean = |name: &str| seeds.iter().map(|r| r[col(name)].parse::<f64>().unwrap()).sum::<f64>() / 3.0;
             let line = report.lines().find(|l| l.starts_with(&format!("| {task} | {method} |"))).unwrap_or_else(|| panic!("{task} / {method} row"));
             let cells: Vec<&str> = line.split('|').map(str::trim).collect();
-            assert_eq!(cells[3], "3 of 3", "the seeds run of the grid's: {line}");
+            assert_eq!(cells[3], "3 of 3 ended", "the seeds run of the grid's: {line}");
             assert!(cells[4].starts_with(&format!("{:.2}", mean("phase_1"))), "{line}");
             assert!(cells[7].starts_with(&format!("{:.2}", mean("last_100"))), "{line}");
         }
     }
-    assert!(report.contains("| microwave | three-phase | 3 of 3 |") && report.contains("0.20 / 0.90 / 0.98 / 0.99"), "the paper's numbers sit beside ours");
+    assert!(report.contains("| microwave | three-phase | 3 of 3 ended |") && report.contains("0.20 / 0.90 / 0.98 / 0.99"), "the paper's numbers sit beside ours");
     for stem in &expected {
         assert!(report.contains(&format!("figures/{stem}.png")), "the report links {stem}");
     }
@@ -160,13 +160,15 @@ fn figures_of_a_sweep() {
     let out = figures(&folder);
     assert!(out.status.success());
 
-    // A run still going: drawn from its live CSV tables (an unfinished last line dropped) and
-    // marked as running on its figure and in the report.
+    // A run still going: drawn from its live CSV tables (an unfinished last line dropped),
+    // marked as running on its figure and in the report, and left out of the means over seeds
+    // and of the final-success figure. Its first episode is made a success (none of the ended
+    // runs' 12-step episodes is), so a mean that counted it would show.
     let running = folder.join("microwave/three-phase/seed-1");
     for table in ["episodes", "updates", "evaluations"] {
         std::fs::remove_file(running.join(format!("{table}.parquet"))).unwrap();
     }
-    let episodes = std::fs::read_to_string(running.join("episodes.csv")).unwrap();
+    let episodes = std::fs::read_to_string(running.join("episodes.csv")).unwrap().replacen(",false,", ",true,", 1);
     let first_two: Vec<&str> = episodes.lines().take(3).collect();
     std::fs::write(running.join("episodes.csv"), format!("{}\n3,0.0,fal", first_two.join("\n"))).unwrap();
     let manifest_path = running.join("manifest.json");
@@ -179,7 +181,12 @@ fn figures_of_a_sweep() {
     let svg = std::fs::read_to_string(folder.join("figures/figure-5-microwave-three-phase.svg")).unwrap();
     assert!(svg.contains("UNFINISHED: seed 1 at 2/3, running"), "the figure marks the unfinished run");
     let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
-    assert!(report.contains("| microwave | three-phase | 3 of 3 (**unfinished**: seed 1 at 2/3, running) |"), "the report's table marks it: {report}");
+    assert!(
+        report.contains("| microwave | three-phase | 2 of 3 ended (**unfinished, not in the mean**: seed 1 at 2/3, running — so far 1.00 / 0.00 / – / 0.50) | 0.00 [0.00, 0.00] |"),
+        "the report's table marks it and leaves it out of the mean: {report}"
+    );
+    let final_svg = std::fs::read_to_string(folder.join("figures/final-success.svg")).unwrap();
+    assert!(final_svg.contains("ended runs only (1 unfinished left out)"), "the final-success figure says it leaves the run out");
     let summary = std::fs::read_to_string(folder.join("summary.csv")).unwrap();
     assert!(summary.lines().any(|l| l.starts_with("microwave,three-phase,1,running,2,")), "{summary}");
     std::fs::write(&manifest_path, manifest).unwrap();

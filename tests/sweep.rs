@@ -101,7 +101,7 @@ fn the_report_names_the_runs_of_the_grid_that_have_not_started() {
     assert!(report.contains("has 8 runs: 4 done, 0 unfinished (running or interrupted), 0 diverged or failed, 4 not started"), "{report}");
     // Shard 0/2 takes runs 0, 2, 4, 6 of the grid (seed, then task, then method): the sac runs.
     assert!(report.contains("- microwave/three-phase/seed-0: not started (2 episodes planned)"), "{report}");
-    assert!(report.contains("| microwave | sac | 2 of 2 |"), "{report}");
+    assert!(report.contains("| microwave | sac | 2 of 2 ended |"), "{report}");
     assert!(report.contains("| microwave | three-phase | 0 of 2 (not started) | – | – | – | – |"), "{report}");
 
     // One run of the grid records the whole grid as well.
