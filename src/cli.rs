@@ -41,6 +41,10 @@ enum Command {
         /// Print the grid, the demonstration sets and an estimate of the work; run nothing.
         #[arg(long)]
         dry_run: bool,
+        /// Add runs to a sweep folder whose runs were computed on another backend (MuJoCo
+        /// release or precision) than this machine's; the figures then flag the folder MIXED.
+        #[arg(long)]
+        allow_mixed_backends: bool,
         /// Override a value of the experiment file: a TOML value on a key path, e.g.
         /// `--set sac.hidden=[256,256] --set seeds=[0,1,2]` (repeatable; recorded in each
         /// run's config.json).
@@ -80,6 +84,9 @@ enum Command {
         /// Run it again from the start even if it ended or has a checkpoint.
         #[arg(long)]
         fresh: bool,
+        /// As `sweep --allow-mixed-backends`.
+        #[arg(long)]
+        allow_mixed_backends: bool,
         /// Override a value of the experiment file, as `sweep --set`.
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
@@ -464,7 +471,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Sweep { config, jobs, shard, resume: _, fresh, dry_run, set, out } => {
+        Command::Sweep { config, jobs, shard, resume: _, fresh, dry_run, allow_mixed_backends, set, out } => {
             let experiment = kitchen_sac::experiment::Experiment::load_with(&config, &set)?;
             let mut options = kitchen_sac::sweep::SweepOptions::new(out);
             if let Some(jobs) = jobs {
@@ -473,13 +480,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             options.shard = shard.map(|s| kitchen_sac::sweep::parse_shard(&s)).transpose().map_err(anyhow::Error::msg)?;
             options.fresh = fresh;
+            options.allow_mixed_backends = allow_mixed_backends;
             if dry_run {
                 print!("{}", kitchen_sac::sweep::dry_run(&experiment, &options));
                 return Ok(ExitCode::SUCCESS);
             }
             sweep_and_report(&experiment, &options)
         }
-        Command::Run { config, task, method, seed, out, fresh, set } => {
+        Command::Run { config, task, method, seed, out, fresh, allow_mixed_backends, set } => {
             let mut experiment = kitchen_sac::experiment::Experiment::load_with(&config, &set)?;
             let before = experiment.runs.len();
             let grid = kitchen_sac::sweep::Grid::of(&experiment);
@@ -493,6 +501,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             options.jobs = 1;
             options.grid = Some(grid);
             options.fresh = fresh;
+            options.allow_mixed_backends = allow_mixed_backends;
             sweep_and_report(&experiment, &options)
         }
         Command::Bench { command: BenchCommand::Env { episodes, threads } } => {

@@ -172,7 +172,7 @@ pub struct FiguresReport {
 /// folders, the configuration).
 fn setting(run: &Run) -> String {
     let precision = if run.manifest.precision.is_empty() { run.spec.run.sac.precision.name() } else { run.manifest.precision.as_str() };
-    format!("MuJoCo {}, {precision}", run.manifest.mujoco_version)
+    crate::sweep::backend_setting(&run.manifest.mujoco_version, precision)
 }
 
 /// The settings (physics backend and precision) of some runs, with run counts.

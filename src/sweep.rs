@@ -27,7 +27,7 @@
 //!
 //! Not for: parsing experiment files (see `crate::experiment`) or plotting.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -182,6 +182,9 @@ pub struct SweepOptions {
     /// The grid `grid.json` records; `None`: the experiment's (`run` passes the whole grid of
     /// the experiment it takes one run from).
     pub grid: Option<Grid>,
+    /// Add runs to a folder whose runs were computed on another backend (see
+    /// [`refuse_mixed_backends`]).
+    pub allow_mixed_backends: bool,
 }
 
 impl SweepOptions {
@@ -193,6 +196,7 @@ impl SweepOptions {
             out: out.into(),
             cache: Cache::default_location(),
             progress_bars: std::io::stderr().is_terminal(),
+            allow_mixed_backends: false,
             grid: None,
         }
     }
@@ -326,6 +330,18 @@ pub fn read_config(run_dir: &Path) -> anyhow::Result<RunSpec> {
 }
 
 /// A run folder's manifest, if it has a readable one.
+/// What a run's numbers were computed on: the MuJoCo release (the physics differ after contact
+/// from one release to the next) and the precision of the networks' products (bf16 rounds them
+/// differently). Runs that differ in it do not pool.
+pub fn backend_setting(mujoco_version: &str, precision: &str) -> String {
+    format!("MuJoCo {mujoco_version}, {precision}")
+}
+
+/// The setting this process computes `spec` on (bf16 asked falls back to f32 without AMX).
+fn setting_here(spec: &RunSpec) -> String {
+    backend_setting(&crate::sim::library_version_string(), spec.run.sac.precision.effective().name())
+}
+
 pub fn read_manifest(dir: &Path) -> Option<Manifest> {
     let text = std::fs::read_to_string(dir.join(MANIFEST)).ok()?;
     serde_json::from_str(&text).ok()
@@ -649,6 +665,7 @@ pub fn run_sweep(experiment: &Experiment, options: &SweepOptions) -> anyhow::Res
     let (todo, skipped): (Vec<&RunSpec>, Vec<&RunSpec>) = runs.into_iter().partition(|spec| {
         options.fresh || read_manifest(&folder.join(spec.relative_dir())).is_none_or(|m| m.status.is_unfinished())
     });
+    refuse_mixed_backends(&folder, &todo, options)?;
     let stop = stop_on_signals()?;
     for spec in &skipped {
         eprintln!("{}: already ended, skipped (--fresh reruns it)", spec.label());
@@ -801,6 +818,69 @@ fn refuse_changed_configurations(folder: &Path, runs: &[&RunSpec]) -> anyhow::Re
         folder.display(),
         changed.len(),
         changed.join("\n")
+    );
+    Ok(())
+}
+
+/// Stops a sweep that would compute runs on another backend ([`backend_setting`]) than the
+/// folder's other runs were computed on — a folder continued on another machine (one without
+/// AMX-BF16 falls back to f32). Resuming a run from a checkpoint made on another backend is
+/// refused outright: half its records would come from each, and its manifest could name only
+/// one. New runs beside runs of another backend are refused unless `allow_mixed_backends`.
+/// A run about to start again from its beginning (`--fresh`, or no checkpoint) counts as new.
+fn refuse_mixed_backends(folder: &Path, todo: &[&RunSpec], options: &SweepOptions) -> anyhow::Result<()> {
+    let todo_dirs: Vec<PathBuf> = todo.iter().map(|spec| folder.join(spec.relative_dir())).collect();
+    let mut resumed_elsewhere = Vec::new();
+    let mut others: BTreeMap<String, usize> = BTreeMap::new();
+    for manifest_path in find_manifests(folder) {
+        let dir = manifest_path.parent().expect("a file in a folder");
+        let Some(manifest) = read_manifest(dir) else { continue };
+        let precision = if manifest.precision.is_empty() {
+            // Manifests from before the precision was recorded: the configuration's.
+            std::fs::read_to_string(dir.join(CONFIG)).ok().and_then(|t| serde_json::from_str::<RunSpec>(&t).ok()).map(|s| s.run.sac.precision.name().to_string()).unwrap_or_default()
+        } else {
+            manifest.precision.clone()
+        };
+        let theirs = backend_setting(&manifest.mujoco_version, &precision);
+        match todo_dirs.iter().position(|d| d == dir) {
+            // Started again from its beginning: nothing of its old backend stays.
+            Some(_) if options.fresh || !dir.join(CHECKPOINT).exists() => {}
+            Some(i) => {
+                let here = setting_here(todo[i]);
+                if theirs != here {
+                    resumed_elsewhere.push(format!("  {}: {} episodes on {theirs}; this machine would continue it on {here}", todo[i].label(), manifest.episodes));
+                }
+            }
+            None => *others.entry(theirs).or_insert(0) += 1,
+        }
+    }
+    let fallback = match crate::onednn::amx_unavailable() {
+        Some(reason) if todo.iter().any(|s| s.run.sac.precision != s.run.sac.precision.effective()) => format!(" (bf16 is asked, but {reason}, so products run in f32)"),
+        _ => String::new(),
+    };
+    anyhow::ensure!(
+        resumed_elsewhere.is_empty(),
+        "{}: {} unfinished run(s) were started on another backend than this machine's{fallback}:\n{}\n\
+         A run continued on another backend would mix two kinds of numbers in one run. Resume them on a machine like the one \
+         that started them, or rerun them from the start with --fresh.",
+        folder.display(),
+        resumed_elsewhere.len(),
+        resumed_elsewhere.join("\n")
+    );
+    let mut here: BTreeMap<String, usize> = BTreeMap::new();
+    for spec in todo {
+        *here.entry(setting_here(spec)).or_insert(0) += 1;
+    }
+    let foreign: Vec<String> = others.iter().filter(|(s, _)| !here.contains_key(*s)).map(|(s, n)| format!("{s} ({n} run{})", if *n == 1 { "" } else { "s" })).collect();
+    anyhow::ensure!(
+        foreign.is_empty() || here.is_empty() || options.allow_mixed_backends,
+        "{}: its runs were computed on {}, and this machine would compute the {} run(s) left on {}{fallback}. Runs on different \
+         backends do not pool (their physics or their rounding differ; the figures would flag the folder MIXED). Run them on a \
+         machine like the first, sweep into another --out, or pass --allow-mixed-backends.",
+        folder.display(),
+        foreign.join(", "),
+        todo.len(),
+        here.keys().cloned().collect::<Vec<_>>().join(", ")
     );
     Ok(())
 }

@@ -164,6 +164,67 @@ fn configuration_errors_name_the_key_and_run_nothing() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("`demos`") && String::from_utf8_lossy(&out.stderr).contains("/no/such/file.hdf5"));
 }
 
+/// Rewrites every manifest under `folder` as if `edit` had been true of the machine that ran it.
+fn edit_manifests(folder: &Path, edit: impl Fn(&mut serde_json::Value)) {
+    for entry in walk(folder).into_iter().filter(|p| p.file_name().is_some_and(|n| n == "manifest.json")) {
+        let mut manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&entry).unwrap()).unwrap();
+        edit(&mut manifest);
+        std::fs::write(&entry, serde_json::to_string_pretty(&manifest).unwrap()).unwrap();
+    }
+}
+
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap().flatten() {
+        let path = entry.path();
+        if path.is_dir() {
+            out.extend(walk(&path));
+        } else {
+            out.push(path);
+        }
+    }
+    out
+}
+
+#[test]
+fn a_folder_is_not_continued_on_another_backend() {
+    let dir = scratch("backends");
+    let out_dir = dir.join("results");
+    let out = out_dir.to_str().unwrap();
+    let folder = out_dir.join("tiny");
+    // Seed 0 "ran on another machine": its manifests name another MuJoCo release.
+    run_ok(sweep_command(&dir, &TINY.replace("seeds = [0, 1]", "seeds = [0]"), &["--out", out]));
+    edit_manifests(&folder, |m| m["mujoco_version"] = "0.0.1".into());
+
+    let refused = sweep_command(&dir, TINY, &["--out", out]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success(), "{stderr}");
+    assert!(stderr.contains("its runs were computed on MuJoCo 0.0.1, f32 (4 runs), and this machine would compute the 4 run(s) left on MuJoCo"), "{stderr}");
+    assert!(stderr.contains("--allow-mixed-backends"), "{stderr}");
+    assert!(!folder.join("microwave/sac/seed-1").exists(), "nothing ran");
+    run_ok(sweep_command(&dir, TINY, &["--out", out, "--allow-mixed-backends"]));
+    assert!(folder.join("microwave/sac/seed-1/episodes.parquet").exists());
+
+    // A run checkpointed on another machine is not continued here, even where mixing is allowed.
+    let run = folder.join("microwave/sac/seed-1");
+    let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("manifest.json")).unwrap()).unwrap();
+    let mut elsewhere = manifest.clone();
+    elsewhere["status"] = "interrupted".into();
+    elsewhere["mujoco_version"] = "0.0.1".into();
+    std::fs::write(run.join("manifest.json"), serde_json::to_string_pretty(&elsewhere).unwrap()).unwrap();
+    std::fs::write(run.join("checkpoint.bin"), b"made elsewhere").unwrap();
+    let refused = sweep_command(&dir, TINY, &["--out", out, "--allow-mixed-backends"]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success(), "{stderr}");
+    assert!(stderr.contains("1 unfinished run(s) were started on another backend") && stderr.contains("microwave / sac / seed 1: 2 episodes on MuJoCo 0.0.1"), "{stderr}");
+    assert_eq!(std::fs::read(run.join("checkpoint.bin")).unwrap(), b"made elsewhere", "the checkpoint is left as it was");
+    // Without its checkpoint it starts again from its beginning, which mixes nothing within it.
+    std::fs::remove_file(run.join("checkpoint.bin")).unwrap();
+    run_ok(sweep_command(&dir, TINY, &["--out", out, "--allow-mixed-backends"]));
+    let rerun: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!((&rerun["status"], &rerun["mujoco_version"]), (&manifest["status"], &manifest["mujoco_version"]));
+}
+
 #[test]
 fn a_failed_run_is_recorded_and_the_sweep_goes_on() {
     let dir = scratch("failure");
