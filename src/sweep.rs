@@ -318,6 +318,13 @@ pub fn dry_run(experiment: &Experiment, options: &SweepOptions) -> String {
          per core, the update's products at 100 GFLOP/s in f32 or 190 in bf16 per machine)\n",
         crate::sim::backend()
     );
+    if let (Some(reason), true) = (crate::onednn::amx_unavailable(), runs.iter().any(|s| s.run.sac.precision != s.run.sac.precision.effective())) {
+        out += &format!("precision: bf16 is asked, but {reason}: the products run in f32 on this machine\n");
+    }
+    let todo: Vec<&RunSpec> = runs.iter().copied().filter(|spec| options.fresh || read_manifest(&folder.join(spec.relative_dir())).is_none_or(|m| m.status.is_unfinished())).collect();
+    if let Err(e) = refuse_mixed_backends(&folder, &todo, options) {
+        out += &format!("would stop before it starts: {e:#}\n");
+    }
     out
 }
 

@@ -202,6 +202,8 @@ fn a_folder_is_not_continued_on_another_backend() {
     assert!(stderr.contains("its runs were computed on MuJoCo 0.0.1, f32 (4 runs), and this machine would compute the 4 run(s) left on MuJoCo"), "{stderr}");
     assert!(stderr.contains("--allow-mixed-backends"), "{stderr}");
     assert!(!folder.join("microwave/sac/seed-1").exists(), "nothing ran");
+    let dry = Command::new(BIN).arg("sweep").arg(dir.join("experiment.toml")).args(["--out", out, "--dry-run"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&dry.stdout).contains("would stop before it starts: "), "the dry run says so too");
     run_ok(sweep_command(&dir, TINY, &["--out", out, "--allow-mixed-backends"]));
     assert!(folder.join("microwave/sac/seed-1/episodes.parquet").exists());
 
