@@ -574,7 +574,8 @@ where
                 .label_style(("sans-serif", 13))
                 .axis_desc_style(("sans-serif", 14))
                 .draw()?;
-            panel_series(&mut chart, &curve, boundaries, seeds, (lo, hi), reference)
+            let (ln_lo, ln_hi) = (lo.ln(), hi.ln());
+            panel_series(&mut chart, &curve, boundaries, seeds, (lo, hi), reference, &|y| (y.max(floor).ln() - ln_lo) / (ln_hi - ln_lo))
         }
         YAxis::Linear | YAxis::Robust => {
             let (y_lo, y_hi, caption) = match (axis, quantile(&values, 0.01), quantile(&values, 0.99)) {
@@ -603,9 +604,34 @@ where
                 mesh.y_label_formatter(&scientific);
             }
             mesh.draw()?;
-            panel_series(&mut chart, &curve, boundaries, seeds, (y_lo, y_hi), reference)
+            panel_series(&mut chart, &curve, boundaries, seeds, (y_lo, y_hi), reference, &|y| (y - y_lo) / (y_hi - y_lo))
         }
     }
+}
+
+/// Where a panel's legend covers the fewest of its points, given as (x, y) fractions of the plot
+/// area (0 at the left and bottom): the upper right unless something is drawn there (a critic
+/// running away fills the upper right of its log panel, a collapsing entropy its reference line).
+fn legend_position(points: &[(f64, f64)]) -> SeriesLabelPosition {
+    // The legend box: about 45 % of a panel's width and a quarter of its height.
+    let corners = [
+        (SeriesLabelPosition::UpperRight, 0.55..=1.0, 0.75..=1.0),
+        (SeriesLabelPosition::UpperLeft, 0.0..=0.45, 0.75..=1.0),
+        (SeriesLabelPosition::MiddleRight, 0.55..=1.0, 0.375..=0.625),
+        (SeriesLabelPosition::LowerRight, 0.55..=1.0, 0.0..=0.25),
+        (SeriesLabelPosition::LowerLeft, 0.0..=0.45, 0.0..=0.25),
+        (SeriesLabelPosition::MiddleLeft, 0.0..=0.45, 0.375..=0.625),
+    ];
+    let covered = |(xs, ys): &(std::ops::RangeInclusive<f64>, std::ops::RangeInclusive<f64>)| points.iter().filter(|(x, y)| xs.contains(x) && ys.contains(y)).count();
+    // The first corner with the fewest points: ties keep the upper right.
+    let mut best = (usize::MAX, SeriesLabelPosition::UpperRight);
+    for (position, xs, ys) in corners {
+        let n = covered(&(xs, ys));
+        if n < best.0 {
+            best = (n, position);
+        }
+    }
+    best.1
 }
 
 /// A panel's mean line, seed range, phase boundaries and legend, on either kind of y axis.
@@ -616,6 +642,7 @@ fn panel_series<'a, DB, Y>(
     seeds: usize,
     (y_lo, y_hi): (f64, f64),
     reference: Option<(f64, &str)>,
+    y_fraction: &dyn Fn(f64) -> f64,
 ) -> PlotResult
 where
     DB: DrawingBackend + 'a,
@@ -650,7 +677,13 @@ where
             series.label("phase boundary").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.6)));
         }
     }
-    chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).label_font(("sans-serif", 13)).background_style(WHITE.mix(0.85)).border_style(BLACK.mix(0.5)).draw()?;
+    let x_max = curve.last().map_or(1.0, |p| (p.0 as f64).max(1.0));
+    let mut drawn: Vec<(f64, f64)> = curve.iter().flat_map(|(x, (m, lo, hi))| [*m, *lo, *hi].map(|y| (*x as f64 / x_max, y_fraction(y)))).collect();
+    if let Some((y, _)) = reference {
+        drawn.extend((0..=100).map(|i| (i as f64 / 100.0, y_fraction(y))));
+    }
+    let position = legend_position(&drawn);
+    chart.configure_series_labels().position(position).label_font(("sans-serif", 13)).background_style(WHITE.mix(0.85)).border_style(BLACK.mix(0.5)).draw()?;
     Ok(())
 }
 
@@ -1455,6 +1488,15 @@ mod tests {
         assert_eq!(short, also_short, "a title that fits keeps the full size");
         let long = font_size("Paper Figure 7: hinge cabinet, three-phase (synthetic scripted demonstrations), MuJoCo 3.3.7, bf16 — UNFINISHED");
         assert!(long < short * 0.8, "{long} against {short}");
+    }
+
+    #[test]
+    fn the_legend_goes_where_the_curves_are_not() {
+        let flat_low: Vec<(f64, f64)> = (0..100).map(|i| (i as f64 / 100.0, 0.1)).collect();
+        assert!(matches!(legend_position(&flat_low), SeriesLabelPosition::UpperRight), "an empty upper right keeps the legend");
+        // A critic running away on a log axis: up the left edge, then along the top.
+        let runaway: Vec<(f64, f64)> = (0..100).map(|i| (i as f64 / 100.0, (0.8 + i as f64 / 500.0).min(1.0))).chain((0..10).map(|i| (0.0, i as f64 / 10.0))).collect();
+        assert!(matches!(legend_position(&runaway), SeriesLabelPosition::MiddleRight), "{:?}", legend_position(&runaway));
     }
 
     #[test]
