@@ -64,6 +64,9 @@ pub fn evaluate_run(run_dir: &Path, seeds: &[u64]) -> anyhow::Result<PolicyEvalu
     anyhow::ensure!(!seeds.is_empty(), "no seeds to evaluate on");
     let spec = crate::sweep::read_config(run_dir)?;
     let policy = Policy::load(run_dir)?;
+    if let Some(reason) = policy.precision_differs_here() {
+        anyhow::bail!("{}: {reason}, which does not reproduce the run's own evaluations; evaluate it on a CPU with AMX-BF16", run_dir.display());
+    }
     let model = Arc::new(KitchenModel::load_default(spec.env.gravity)?);
     let probe = KitchenEnv::with_model(model.clone(), spec.env.clone())?;
     policy.check_sizes(probe.observation_size(), probe.action_size()).map_err(|e| anyhow::anyhow!("{}: {e}", run_dir.display()))?;

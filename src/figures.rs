@@ -1091,7 +1091,14 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
                     snapshots.push((number, task, None, format!("not drawn: {why}")));
                 }
                 Ok(None) => {}
-                Err(e) => warnings.push(format!("Figure {number} ({task}) not drawn: {e:#}")),
+                Err(e) => {
+                    // A figure drawn before, where the policy could be replayed, stays linked.
+                    let earlier = snapshot_path(&out, number, task);
+                    if earlier.exists() {
+                        snapshots.push((number, task, Some(earlier), format!("drawn by an earlier `figures`; not redrawn here: {e:#}")));
+                    }
+                    warnings.push(format!("Figure {number} ({task}) not drawn: {e:#}"));
+                }
             }
         }
     }
@@ -1116,9 +1123,14 @@ fn last_evaluation(dir: &Path, total_episodes: usize) -> Option<(usize, f64)> {
     (after == total_episodes).then_some((episodes, value("success_rate", DataType::Float64)?))
 }
 
+fn snapshot_path(out: &Path, number: u32, task: Task) -> PathBuf {
+    out.join(format!("figure-{number}-{}-snapshots.png", task.slug()))
+}
+
 /// Figure `number`: frames of the first successful evaluation episode (the run's own
 /// evaluation seeds) of a finished three-phase run's saved policy on `task`, lowest seed
 /// first; PNG only (the frames are pixels). Returns the file and which run and episode it shows.
+
 fn snapshot_figure(runs: &[Run], number: u32, task: Task, out: &Path) -> anyhow::Result<Option<(PathBuf, String)>> {
     let mut candidates: Vec<&Run> = runs.iter().filter(|r| r.spec.task == task && r.spec.method == Method::ThreePhase && r.manifest.status == RunStatus::Done).collect();
     candidates.sort_by_key(|r| r.spec.seed);
@@ -1142,6 +1154,9 @@ fn snapshot_figure(runs: &[Run], number: u32, task: Task, out: &Path) -> anyhow:
         if success_rate <= 0.0 {
             continue;
         }
+        if let Some(reason) = policy.precision_differs_here() {
+            anyhow::bail!("{}'s policy: {reason}: draw it on a CPU with AMX-BF16", run.spec.label());
+        }
         let mut env = crate::video::environment(&run.spec.env)?;
         let first = crate::run::evaluation_seed(run.spec.seed);
         let seeds: Vec<u64> = (0..episodes as u64).map(|i| first + i).collect();
@@ -1149,7 +1164,7 @@ fn snapshot_figure(runs: &[Run], number: u32, task: Task, out: &Path) -> anyhow:
         let Some(recording) = crate::video::success_frames(&mut env, task, &policy, &seeds, SNAPSHOT_FRAMES, &options)? else { continue };
         let label = format!("{} / seed {}, evaluation episode on env seed {} ({} steps, {})", run.spec.method.name(), run.spec.seed, recording.episode.seed, recording.episode.length, setting(run));
         let title = format!("Paper Figure {number}: {task}, the saved three-phase policy (seed {}) in a successful evaluation episode", run.spec.seed);
-        let path = out.join(format!("figure-{number}-{}-snapshots.png", task.slug()));
+        let path = snapshot_path(out, number, task);
         let (w, h) = (options.width as u32, options.height as u32);
         let gap = 8;
         let size = (SNAPSHOT_FRAMES as u32 * (w + gap) + gap, h + 90);

@@ -221,6 +221,16 @@ pub struct Policy {
 }
 
 impl Policy {
+    /// Why this CPU cannot act as the policy acted while training, if it cannot: it was trained
+    /// with bf16 products and this CPU has no AMX-BF16, so it acts in f32 here. Its episodes then
+    /// need not match the run's own evaluations (nor a rendering made where they did).
+    pub fn precision_differs_here(&self) -> Option<String> {
+        match (self.card.precision.as_str(), crate::onednn::amx_unavailable()) {
+            ("bf16", Some(reason)) => Some(format!("its products ran in bf16 while training, and here {reason}, so it would act in f32")),
+            _ => None,
+        }
+    }
+
     /// Reads `run_dir/policy/` (or a `policy/` folder itself).
     pub fn load(run_dir: &Path) -> Result<Policy, PolicyError> {
         let dir = if run_dir.join(CARD).exists() { run_dir.to_path_buf() } else { run_dir.join(FOLDER) };
@@ -336,6 +346,20 @@ mod tests {
         assert!(err.contains("61") && err.contains("59"), "{err}");
         // `load` takes the policy folder itself too.
         assert!(Policy::load(&dir.join(FOLDER)).is_ok());
+    }
+
+    #[test]
+    fn a_bf16_policy_says_when_this_cpu_would_act_in_f32() {
+        let dir = scratch("precision");
+        save(&dir, &agent(), &context(), 40, 12_345, true).unwrap();
+        assert_eq!(Policy::load(&dir).unwrap().precision_differs_here(), None, "an f32 policy acts the same everywhere");
+        let card_path = dir.join(FOLDER).join(CARD);
+        let card = std::fs::read_to_string(&card_path).unwrap().replace("\"precision\": \"f32\"", "\"precision\": \"bf16\"");
+        std::fs::write(&card_path, card).unwrap();
+        let policy = Policy::load(&dir).unwrap();
+        assert_eq!(policy.card.precision, "bf16");
+        // Both kinds of CPU: with AMX-BF16 it acts as it trained, without it says why not.
+        assert_eq!(policy.precision_differs_here().is_some(), crate::onednn::amx_unavailable().is_some(), "{:?}", policy.precision_differs_here());
     }
 
     #[test]

@@ -1095,6 +1095,10 @@ pub struct SummaryRow {
 
 /// Reads every run folder under `folder` (any shard's), writes `summary.csv` / `.parquet`.
 pub fn write_summary(folder: &Path) -> anyhow::Result<Vec<SummaryRow>> {
+    // The final losses come from a run's full update table, which stays on the machine that ran
+    // it (git keeps only the smoothed copy): where it is gone, the summary written beside it
+    // still holds them, for the same records.
+    let earlier = earlier_final_losses(folder);
     let mut rows = Vec::new();
     for manifest_path in find_manifests(folder) {
         let dir = manifest_path.parent().expect("a file in a folder");
@@ -1106,16 +1110,17 @@ pub fn write_summary(folder: &Path) -> anyhow::Result<Vec<SummaryRow>> {
             Err(_) => None,
         };
         let phase = |p: usize| summary.as_ref().and_then(|s| s.phase_success.get(p).copied().flatten());
+        let episodes = summary.as_ref().map_or(0, |s| s.episodes);
         let last_losses = match metrics::read_table(dir, "updates") {
             Ok(frame) => metrics::last_losses(&frame)?,
-            Err(_) => None,
+            Err(_) => earlier.get(&(manifest.task.name().to_string(), manifest.method.clone(), manifest.seed, episodes)).copied(),
         };
         rows.push(SummaryRow {
             task: manifest.task.name().to_string(),
             method: manifest.method.clone(),
             seed: manifest.seed,
             status: serde_json::to_value(manifest.status)?.as_str().unwrap_or("?").to_string(),
-            episodes: summary.as_ref().map_or(0, |s| s.episodes),
+            episodes,
             env_steps: summary.as_ref().map_or(0, |s| s.env_steps),
             phase_1: phase(0),
             phase_2: phase(1),
@@ -1133,6 +1138,26 @@ pub fn write_summary(folder: &Path) -> anyhow::Result<Vec<SummaryRow>> {
     ];
     write_table(&mut records_frame(&rows, &columns)?, folder, "summary")?;
     Ok(rows)
+}
+
+/// The final losses of the folder's existing `summary.parquet`, by (task, method, seed,
+/// episodes): a run's row is reused only for as many episodes as it summarised.
+fn earlier_final_losses(folder: &Path) -> BTreeMap<(String, String, u64, usize), (f64, f64)> {
+    let mut out = BTreeMap::new();
+    let Ok(frame) = metrics::read_parquet(&folder.join("summary.parquet")) else { return out };
+    let text = |name: &str| frame.column(name).ok().and_then(|c| c.str().ok().map(|c| c.iter().map(|v| v.unwrap_or("").to_string()).collect::<Vec<_>>()));
+    let number = |name: &str| frame.column(name).ok().and_then(|c| c.cast(&polars::prelude::DataType::Float64).ok()).and_then(|c| c.f64().ok().map(|c| c.iter().collect::<Vec<_>>()));
+    let (Some(tasks), Some(methods), Some(seeds), Some(episodes), Some(critic), Some(actor)) =
+        (text("task"), text("method"), number("seed"), number("episodes"), number("final_critic_1_loss"), number("final_actor_loss"))
+    else {
+        return out;
+    };
+    for i in 0..tasks.len() {
+        if let (Some(seed), Some(episodes), Some(critic), Some(actor)) = (seeds[i], episodes[i], critic[i], actor[i]) {
+            out.insert((tasks[i].clone(), methods[i].clone(), seed as u64, episodes as usize), (critic, actor));
+        }
+    }
+    out
 }
 
 fn find_manifests(folder: &Path) -> Vec<PathBuf> {

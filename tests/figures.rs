@@ -174,6 +174,14 @@ fn figures_of_a_sweep() {
     let manifest_path = running.join("manifest.json");
     let manifest = std::fs::read_to_string(&manifest_path).unwrap();
     std::fs::write(&manifest_path, manifest.replace("\"status\": \"done\"", "\"status\": \"running\"")).unwrap();
+    // The summary is written again (a run is unfinished); an ended run whose full update table is
+    // gone, as in a clone, keeps the final losses the summary had.
+    let summary_row = |summary: &str| summary.lines().find(|l| l.starts_with("slide cabinet,three-phase,0,")).unwrap().to_string();
+    let ended_row = summary_row(&std::fs::read_to_string(folder.join("summary.csv")).unwrap());
+    assert!(!ended_row.ends_with(",,"), "{ended_row}");
+    for table in ["updates.parquet", "updates.csv"] {
+        let _ = std::fs::remove_file(folder.join("slide-cabinet/three-phase/seed-0").join(table));
+    }
     let out = figures(&folder);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
@@ -189,6 +197,7 @@ fn figures_of_a_sweep() {
     assert!(final_svg.contains("ended runs only (1 unfinished left out)"), "the final-success figure says it leaves the run out");
     let summary = std::fs::read_to_string(folder.join("summary.csv")).unwrap();
     assert!(summary.lines().any(|l| l.starts_with("microwave,three-phase,1,running,2,")), "{summary}");
+    assert_eq!(summary_row(&summary), ended_row, "the final losses are kept");
     std::fs::write(&manifest_path, manifest).unwrap();
 
     // A run with a missing file is a marked gap, not a silent hole.
