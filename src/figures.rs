@@ -324,7 +324,7 @@ fn status_section(runs: &[Run], grid: Option<&crate::sweep::Grid>) -> String {
 fn unfinished_state(run: &Run) -> &'static str {
     match run.manifest.status {
         RunStatus::Interrupted if run.dir.join(crate::sweep::CHECKPOINT).exists() => "interrupted, checkpointed",
-        RunStatus::Interrupted => "interrupted, no checkpoint here (reruns from its start)",
+        RunStatus::Interrupted => "interrupted, no checkpoint here: reruns from its start",
         _ => "running",
     }
 }
@@ -1095,7 +1095,7 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
                     // A figure drawn before, where the policy could be replayed, stays linked.
                     let earlier = snapshot_path(&out, number, task);
                     if earlier.exists() {
-                        snapshots.push((number, task, Some(earlier), format!("drawn by an earlier `figures`; not redrawn here: {e:#}")));
+                        snapshots.push((number, task, Some(earlier), format!("drawn by an earlier `figures`, not redrawn here: {e:#}")));
                     }
                     warnings.push(format!("Figure {number} ({task}) not drawn: {e:#}"));
                 }
@@ -1155,7 +1155,7 @@ fn snapshot_figure(runs: &[Run], number: u32, task: Task, out: &Path) -> anyhow:
             continue;
         }
         if let Some(reason) = policy.precision_differs_here() {
-            anyhow::bail!("{}'s policy: {reason}: draw it on a CPU with AMX-BF16", run.spec.label());
+            anyhow::bail!("{}'s policy: {reason}", run.spec.label());
         }
         let mut env = crate::video::environment(&run.spec.env)?;
         let first = crate::run::evaluation_seed(run.spec.seed);

@@ -226,7 +226,8 @@ impl Policy {
     /// need not match the run's own evaluations (nor a rendering made where they did).
     pub fn precision_differs_here(&self) -> Option<String> {
         match (self.card.precision.as_str(), crate::onednn::amx_unavailable()) {
-            ("bf16", Some(reason)) => Some(format!("its products ran in bf16 while training, and here {reason}, so it would act in f32")),
+            // The oneDNN detail (`amx_unavailable`'s reason) is in `sweep --dry-run`'s output.
+            ("bf16", Some(_)) => Some("trained with bf16 products, which need AMX-BF16; this CPU has none and would act in f32".to_string()),
             _ => None,
         }
     }
