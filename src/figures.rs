@@ -1095,7 +1095,8 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
                     // A figure drawn before, where the policy could be replayed, stays linked.
                     let earlier = snapshot_path(&out, number, task);
                     if earlier.exists() {
-                        snapshots.push((number, task, Some(earlier), format!("drawn by an earlier `figures`, not redrawn here: {e:#}")));
+                        let shows = std::fs::read_to_string(earlier.with_extension("txt")).map(|l| format!("{}; ", l.trim())).unwrap_or_default();
+                        snapshots.push((number, task, Some(earlier), format!("{shows}drawn by an earlier `figures`, not redrawn here: {e:#}")));
                     }
                     warnings.push(format!("Figure {number} ({task}) not drawn: {e:#}"));
                 }
@@ -1183,6 +1184,8 @@ fn snapshot_figure(runs: &[Run], number: u32, task: Task, out: &Path) -> anyhow:
             root.present().map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         }
         std::fs::rename(&temporary, &path)?;
+        // What the frames show, for a `figures` that cannot replay the policy (another CPU).
+        crate::atomic_file::write_atomically(&path.with_extension("txt"), |w| std::io::Write::write_all(w, label.as_bytes()))?;
         return Ok(Some((path, label)));
     }
     Ok(None)
