@@ -1,12 +1,17 @@
 //! CI's regression check: `sweep experiments/ci.toml` must reproduce the committed summary
-//! `experiments/ci-reference.csv`.
+//! `experiments/ci-reference.csv` (or its AVX2 twin, below).
 //!
 //! Runs are deterministic (same binary, same CPU kind: bit-identical records), so text and
 //! integer columns must be equal and success rates exactly equal; float columns (mean return,
-//! final losses) are compared with a relative tolerance of 1e-6, because a CPU with other vector
-//! units picks other matrix-multiply kernels, whose rounding differs. A change that alters
-//! learning moves these numbers far more than that. After an intended change, regenerate the
-//! reference with `KITCHEN_SAC_UPDATE_CI_REFERENCE=1 cargo test --release --test ci_regression`.
+//! final losses) are compared with a relative tolerance of 1e-6. A CPU with other vector units
+//! makes oneDNN pick other matrix-multiply kernels, whose rounding differs by more than that
+//! (AVX2 against AVX-512: final losses 2e-5 to 3e-5 apart, success rates and returns equal), so
+//! each vector-unit family has its reference: `experiments/ci-reference.csv` (AVX-512, the Intel
+//! Xeon these were first made on) and `experiments/ci-reference-avx2.csv` (AVX2 without AVX-512,
+//! e.g. AMD EPYC Zen 3). A change that alters learning moves these numbers far more than either
+//! gap. After an intended change, regenerate the reference of this machine's family with
+//! `KITCHEN_SAC_UPDATE_CI_REFERENCE=1 cargo test --release --test ci_regression`, and the other's
+//! on a machine of that family.
 //!
 //! The reference belongs to the default backend (Debian's MuJoCo 2.2.2): physics, and so
 //! learning, differ between MuJoCo releases. On another backend the sweep and `figures` still
@@ -19,8 +24,24 @@ use std::process::Command;
 const BIN: &str = env!("CARGO_BIN_EXE_kitchen-sac");
 const FLOAT_COLUMNS: [&str; 3] = ["mean_return", "final_critic_1_loss", "final_actor_loss"];
 const RELATIVE_TOLERANCE: f64 = 1e-6;
-/// The backend `experiments/ci-reference.csv` was made on (`kitchen_sac::sim::backend()`).
+/// The backend the CI references were made on (`kitchen_sac::sim::backend()`).
 const REFERENCE_BACKEND: &str = "MuJoCo 2.2.2 (Debian libmujoco-dev)";
+
+/// The reference of this CPU's vector-unit family (the kernels oneDNN dispatches to), if it has
+/// one: AVX-512 (oneDNN's `avx512_core`: F, BW, VL and DQ) or AVX2 with FMA.
+fn reference_name() -> Option<&'static str> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::is_x86_feature_detected as has;
+        if has!("avx512f") && has!("avx512bw") && has!("avx512vl") && has!("avx512dq") {
+            return Some("ci-reference.csv");
+        }
+        if has!("avx2") && has!("fma") {
+            return Some("ci-reference-avx2.csv");
+        }
+    }
+    None
+}
 
 fn table(text: &str) -> (Vec<String>, Vec<Vec<String>>) {
     let mut lines = text.lines();
@@ -42,8 +63,13 @@ fn ci_sweep_reproduces_the_reference_summary() {
         .unwrap();
     assert!(status.success(), "the CI sweep failed");
     let produced = std::fs::read_to_string(out.join("ci/summary.csv")).unwrap();
-    let reference_path = root.join("experiments/ci-reference.csv");
     let backend = kitchen_sac::sim::backend();
+    let Some(reference_name) = reference_name() else {
+        eprintln!("SKIPPED the comparison with the CI reference: this CPU has neither AVX-512 nor AVX2, and no reference was made on one like it");
+        check_figures(&out);
+        return;
+    };
+    let reference_path = root.join("experiments").join(reference_name);
     if backend != REFERENCE_BACKEND {
         assert!(
             std::env::var_os("KITCHEN_SAC_UPDATE_CI_REFERENCE").is_none(),
@@ -61,7 +87,7 @@ fn ci_sweep_reproduces_the_reference_summary() {
 }
 
 fn compare_with_reference(produced: &str, reference_path: &Path) {
-    let reference = std::fs::read_to_string(reference_path).expect("experiments/ci-reference.csv (see this file's docs)");
+    let reference = std::fs::read_to_string(reference_path).unwrap_or_else(|e| panic!("{}: {e} (see this file's docs)", reference_path.display()));
     let (header, rows) = table(produced);
     let (reference_header, reference_rows) = table(&reference);
     assert_eq!(header, reference_header, "summary columns changed");
@@ -81,7 +107,7 @@ fn compare_with_reference(produced: &str, reference_path: &Path) {
             }
         }
     }
-    assert!(differences.is_empty(), "the CI sweep's summary differs from experiments/ci-reference.csv:\n{}", differences.join("\n"));
+    assert!(differences.is_empty(), "the CI sweep's summary differs from {}:\n{}", reference_path.display(), differences.join("\n"));
 }
 
 fn check_figures(out: &Path) {
