@@ -622,11 +622,10 @@ fn legend_position(points: &[(f64, f64)]) -> SeriesLabelPosition {
         (SeriesLabelPosition::LowerLeft, 0.0..=0.45, 0.0..=0.25),
         (SeriesLabelPosition::MiddleLeft, 0.0..=0.45, 0.375..=0.625),
     ];
-    let covered = |(xs, ys): &(std::ops::RangeInclusive<f64>, std::ops::RangeInclusive<f64>)| points.iter().filter(|(x, y)| xs.contains(x) && ys.contains(y)).count();
     // The first corner with the fewest points: ties keep the upper right.
     let mut best = (usize::MAX, SeriesLabelPosition::UpperRight);
     for (position, xs, ys) in corners {
-        let n = covered(&(xs, ys));
+        let n = points.iter().filter(|(x, y)| xs.contains(x) && ys.contains(y)).count();
         if n < best.0 {
             best = (n, position);
         }

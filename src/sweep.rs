@@ -336,7 +336,6 @@ pub fn read_config(run_dir: &Path) -> anyhow::Result<RunSpec> {
     serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: not a run configuration: {e}", path.display()))
 }
 
-/// A run folder's manifest, if it has a readable one.
 /// What a run's numbers were computed on: the MuJoCo release (the physics differ after contact
 /// from one release to the next) and the precision of the networks' products (bf16 rounds them
 /// differently). Runs that differ in it do not pool.
@@ -349,6 +348,7 @@ fn setting_here(spec: &RunSpec) -> String {
     backend_setting(&crate::sim::library_version_string(), spec.run.sac.precision.effective().name())
 }
 
+/// A run folder's manifest, if it has a readable one.
 pub fn read_manifest(dir: &Path) -> Option<Manifest> {
     let text = std::fs::read_to_string(dir.join(MANIFEST)).ok()?;
     serde_json::from_str(&text).ok()
