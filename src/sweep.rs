@@ -152,7 +152,16 @@ pub struct Manifest {
     /// (`git_commit` is the latest one's).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub earlier_commits: Vec<String>,
+    /// The kernel oneDNN picked for the run's products on the CPU that ran it
+    /// ([`crate::onednn::product_kernel`]; empty in older manifests): records repeat bit for
+    /// bit only on a CPU that picks the same. A run resumed on a CPU that picks another lists
+    /// both, the first records' first, joined by [`KERNEL_THEN`].
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub product_kernel: String,
 }
+
+/// Joins the kernels of a run resumed on another CPU in [`Manifest::product_kernel`].
+pub const KERNEL_THEN: &str = ", then ";
 
 /// The demonstrations a run learned from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -976,12 +985,20 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         wall_seconds: 0.0,
         threads: context.threads,
         earlier_commits: Vec::new(),
+        product_kernel: crate::onednn::product_kernel(spec.run.sac.precision.effective() == crate::agent::Precision::Bf16),
     };
     if let (Some(previous), true) = (read_manifest(dir), resume.is_some()) {
         manifest.started = previous.started;
         manifest.earlier_commits = previous.earlier_commits;
         if previous.git_commit != manifest.git_commit {
             manifest.earlier_commits.push(previous.git_commit);
+        }
+        // The first records were made with the earlier kernel: keep it first (verify reruns those).
+        let latest_kernel = previous.product_kernel.rsplit(KERNEL_THEN).next().unwrap_or_default();
+        if latest_kernel == manifest.product_kernel {
+            manifest.product_kernel = previous.product_kernel;
+        } else if !latest_kernel.is_empty() {
+            manifest.product_kernel = format!("{}{KERNEL_THEN}{}", previous.product_kernel, manifest.product_kernel);
         }
     }
     write_json(&dir.join(MANIFEST), &manifest)?;

@@ -92,6 +92,15 @@ pub fn verify_run(run_dir: &Path, episodes: usize, cache: &Cache) -> anyhow::Res
         run_dir.display(),
         manifest.precision
     );
+    let kernel = crate::onednn::product_kernel(spec.run.sac.precision.effective() == crate::agent::Precision::Bf16);
+    let recorded_kernel = manifest.product_kernel.split(crate::sweep::KERNEL_THEN).next().unwrap_or_default();
+    anyhow::ensure!(
+        recorded_kernel.is_empty() || recorded_kernel == kernel,
+        "{}: recorded on a CPU where oneDNN's products ran in `{}`, and on this one they run in `{kernel}`: other vector units sum \
+         the products in another order, so the records cannot match bit for bit; verify it on a CPU like the one that made it",
+        run_dir.display(),
+        recorded_kernel
+    );
     let recorded_episodes = read_table(run_dir, "episodes").map_err(|e| anyhow::anyhow!("{}: {e}", run_dir.display()))?;
     anyhow::ensure!(recorded_episodes.height() > 0, "{}: the run has no episode records yet", run_dir.display());
     let episodes = episodes.min(recorded_episodes.height());

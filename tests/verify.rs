@@ -75,6 +75,16 @@ fn the_first_episodes_rerun_give_the_same_records_and_a_changed_value_is_named()
     assert!(text.contains("episodes                  4 rows × 8 columns: DIFFERENT: row 2 (episode 2), episode_return: recorded"), "{text}");
     assert!(text.contains("1 value(s) differ in all"), "{text}");
     assert!(text.contains("NOT reproduced"), "{text}");
+
+    // The manifest names the kernel of the run's products; a CPU that picks another is refused
+    // up front, not reported as a thousand differences.
+    let manifest_path = run.join("manifest.json");
+    let mut manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&manifest_path).unwrap()).unwrap();
+    assert!(!manifest["product_kernel"].as_str().unwrap_or_default().is_empty(), "{manifest}");
+    manifest["product_kernel"] = "brg:some_other_isa".into();
+    std::fs::write(&manifest_path, serde_json::to_string_pretty(&manifest).unwrap()).unwrap();
+    let (out, text) = verify(&dir, &run, "4");
+    assert!(!out.status.success() && text.contains("oneDNN's products ran in `brg:some_other_isa`"), "{text}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -254,6 +254,19 @@ pub fn version() -> &'static str {
     })
 }
 
+/// The kernel oneDNN picks here for a product of the paper networks' size (a batch of 64 through a
+/// 512×512 layer), in bf16 or f32, e.g. `brg:avx512_core` or `brg:avx2`: kernels of other
+/// vector units sum in another order, so records are bit for bit the same only where this is.
+pub fn product_kernel(bf16: bool) -> String {
+    static KERNELS: [OnceLock<String>; 2] = [OnceLock::new(), OnceLock::new()];
+    KERNELS[bf16 as usize]
+        .get_or_init(|| {
+            let spec = MatmulSpec { src: Strided::row_major(64, 512), weights: Strided::row_major(512, 512), dst: Strided::row_major(64, 512), bf16_inputs: bf16, bias: false, relu: false };
+            Matmul::new(spec).map(|plan| plan.implementation().to_string()).unwrap_or_else(|e| format!("none ({e})"))
+        })
+        .clone()
+}
+
 /// Why bf16 matrix products would not run on the AMX units here, or `None` if they do: the CPU
 /// lacks AMX-BF16, or Linux refused the tile-data permission oneDNN requests (oneDNN then falls
 /// back silently to AVX-512 bf16, which is slower than f32, so the answer comes from the kernel
