@@ -49,6 +49,9 @@ extern "C" {
     fn ks_matmul_implementation(plan: *const RawPlan) -> *const c_char;
     fn ks_matmul_execute(plan: *mut RawPlan, src: *const c_void, weights: *const c_void, bias: *const f32, dst: *mut f32) -> c_int;
     fn ks_onednn_version(out: *mut c_char, len: usize);
+    fn ks_onednn_effective_isa() -> c_int;
+    /// oneDNN's own (libdnnl): the name of a `dnnl_cpu_isa_t`, a static string.
+    fn dnnl_cpu_isa2str(isa: c_int) -> *const c_char;
 }
 
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -254,15 +257,33 @@ pub fn version() -> &'static str {
     })
 }
 
+/// The instruction set oneDNN's kernels are generated for on this CPU, e.g. `avx2` or
+/// `avx512_core_amx`.
+pub fn cpu_isa() -> &'static str {
+    static ISA: OnceLock<String> = OnceLock::new();
+    ISA.get_or_init(|| {
+        // SAFETY: both take no pointers; the name is a static NUL-terminated string, or null for
+        // a value oneDNN does not know.
+        let name = unsafe { dnnl_cpu_isa2str(ks_onednn_effective_isa()) };
+        if name.is_null() {
+            return "unknown".into();
+        }
+        // SAFETY: non-null, static and NUL-terminated (above).
+        unsafe { CStr::from_ptr(name) }.to_string_lossy().into_owned()
+    })
+}
+
 /// The kernel oneDNN picks here for a product of the paper networks' size (a batch of 64 through a
-/// 512×512 layer), in bf16 or f32, e.g. `brg:avx512_core` or `brg:avx2`: kernels of other
-/// vector units sum in another order, so records are bit for bit the same only where this is.
+/// 512×512 layer), in bf16 or f32, and the instruction set it is generated for, e.g.
+/// `gemm:jit on avx2` or `brg:avx512_core_amx on avx512_core_amx`: kernels of other vector units
+/// sum in another order, so records are bit for bit the same only where this is.
 pub fn product_kernel(bf16: bool) -> String {
     static KERNELS: [OnceLock<String>; 2] = [OnceLock::new(), OnceLock::new()];
     KERNELS[bf16 as usize]
         .get_or_init(|| {
             let spec = MatmulSpec { src: Strided::row_major(64, 512), weights: Strided::row_major(512, 512), dst: Strided::row_major(64, 512), bf16_inputs: bf16, bias: false, relu: false };
-            Matmul::new(spec).map(|plan| plan.implementation().to_string()).unwrap_or_else(|e| format!("none ({e})"))
+            let implementation = Matmul::new(spec).map(|plan| plan.implementation().to_string()).unwrap_or_else(|e| format!("none ({e})"));
+            format!("{implementation} on {}", cpu_isa())
         })
         .clone()
 }

@@ -163,5 +163,5 @@ void ks_onednn_version(char *out, size_t len) {
     snprintf(out, len, "%d.%d.%d", v->major, v->minor, v->patch);
 }
 
-// Whether the library would use AMX (its effective ISA includes the AMX bits).
+// The most capable instruction set the library dispatches to here (a dnnl_cpu_isa_t).
 int ks_onednn_effective_isa(void) { return (int)dnnl_get_effective_cpu_isa(); }
