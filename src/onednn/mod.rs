@@ -269,7 +269,7 @@ pub fn cpu_isa() -> &'static str {
             return "unknown".into();
         }
         // SAFETY: non-null, static and NUL-terminated (above).
-        unsafe { CStr::from_ptr(name) }.to_string_lossy().into_owned()
+        unsafe { CStr::from_ptr(name) }.to_string_lossy().trim_start_matches("cpu_isa_").to_string()
     })
 }
 
