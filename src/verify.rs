@@ -10,8 +10,10 @@
 //! results keep, made again from the rerun's updates with the table's own EMA factor and stride.
 //! The demonstrations' content hash is compared with the manifest's too.
 //!
-//! A different MuJoCo release or precision cannot give the same numbers, so those are refused
-//! (with what to build instead); a different commit is allowed and said: the check then tells
+//! A different MuJoCo release or precision cannot give the same numbers, nor can products that
+//! oneDNN computes with another kernel (another vector-unit family sums them in another order;
+//! the manifest names the kernel), so those are refused (with what to build instead or where to
+//! run it); a different commit is allowed and said: the check then tells
 //! whether the training arithmetic is unchanged between the two.
 //!
 //! Not for: a run's policy on fresh seeds (see `crate::evaluate`), or resuming a run (see

@@ -257,8 +257,8 @@ pub fn version() -> &'static str {
     })
 }
 
-/// The instruction set oneDNN's kernels are generated for on this CPU, e.g. `avx2` or
-/// `avx512_core_amx`.
+/// The most capable instruction set oneDNN dispatches to on this CPU, e.g. `avx2` or
+/// `avx512_core_amx` (oneDNN's `dnnl_cpu_isa_t` names, without their `cpu_isa_` prefix).
 pub fn cpu_isa() -> &'static str {
     static ISA: OnceLock<String> = OnceLock::new();
     ISA.get_or_init(|| {
@@ -275,8 +275,9 @@ pub fn cpu_isa() -> &'static str {
 
 /// The kernel oneDNN picks here for a product of the paper networks' size (a batch of 64 through a
 /// 512×512 layer), in bf16 or f32, and the instruction set it is generated for, e.g.
-/// `gemm:jit on avx2` or `brg:avx512_core_amx on avx512_core_amx`: kernels of other vector units
-/// sum in another order, so records are bit for bit the same only where this is.
+/// `gemm:jit on avx2` (f32 on an AMD EPYC; oneDNN names its f32 JIT `gemm:jit` on every CPU, so
+/// the name alone does not tell them apart): kernels of other vector units sum in another order,
+/// so records are bit for bit the same only where this is.
 pub fn product_kernel(bf16: bool) -> String {
     static KERNELS: [OnceLock<String>; 2] = [OnceLock::new(), OnceLock::new()];
     KERNELS[bf16 as usize]
