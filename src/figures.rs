@@ -440,6 +440,30 @@ fn read_smoothed_updates(dir: &Path, alpha: f64, stride: usize) -> Result<Vec<Up
     update_rows(&frame).map_err(|e| format!("its updates-smoothed.parquet: {e}"))
 }
 
+/// How many seeds a curve averages: `most` at its start, `at_end` over its last points (fewer
+/// where some runs are shorter: unfinished, or ended with fewer updates).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct SeedCount {
+    most: usize,
+    at_end: usize,
+}
+
+impl SeedCount {
+    fn of(series: &[Vec<f64>]) -> SeedCount {
+        let longest = series.iter().map(Vec::len).max().unwrap_or(0);
+        SeedCount { most: series.iter().filter(|s| !s.is_empty()).count(), at_end: series.iter().filter(|s| s.len() == longest).count() }
+    }
+
+    /// The mean line's legend entry.
+    fn mean_label(self) -> String {
+        match self {
+            SeedCount { most: 0 | 1, .. } => "1 seed".to_string(),
+            SeedCount { most, at_end } if at_end == most => format!("mean of {most} seeds"),
+            SeedCount { most, at_end } => format!("mean of {most} seeds ({at_end} where the others end)"),
+        }
+    }
+}
+
 /// Mean and range over seeds of series indexed 0.., where each seed may be shorter.
 fn across_seeds(series: &[Vec<f64>]) -> Vec<(f64, f64, f64)> {
     let len = series.iter().map(Vec::len).max().unwrap_or(0);
@@ -542,7 +566,7 @@ fn panel<DB: DrawingBackend>(
     y_label: &str,
     curve: &[(usize, (f64, f64, f64))],
     boundaries: &[usize],
-    seeds: usize,
+    seeds: SeedCount,
     axis: YAxis,
     reference: Option<(f64, &str)>,
 ) -> PlotResult
@@ -638,7 +662,7 @@ fn panel_series<'a, DB, Y>(
     chart: &mut ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, Y>>,
     curve: &[(usize, (f64, f64, f64))],
     boundaries: &[usize],
-    seeds: usize,
+    seeds: SeedCount,
     (y_lo, y_hi): (f64, f64),
     reference: Option<(f64, &str)>,
     y_fraction: &dyn Fn(f64) -> f64,
@@ -649,18 +673,18 @@ where
     Y: Ranged<ValueType = f64>,
 {
     let colour = COLOURS[0];
-    if seeds > 1 {
+    if seeds.most > 1 {
         let mut band: Vec<(f64, f64)> = curve.iter().map(|(x, (_, _, hi))| (*x as f64, *hi)).collect();
         band.extend(curve.iter().rev().map(|(x, (_, lo, _))| (*x as f64, *lo)));
         chart
             .draw_series(std::iter::once(Polygon::new(band, colour.mix(0.2).filled())))?
-            .label(format!("range over {seeds} seeds"))
+            .label(format!("range over {} seeds", seeds.most))
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], colour.mix(0.2).filled()));
     }
     chart
         // Width 1: wider polylines grow miter spikes at the sharp turns of noisy loss curves.
         .draw_series(LineSeries::new(curve.iter().map(|(x, (m, _, _))| (*x as f64, *m)), colour.stroke_width(1)))?
-        .label(if seeds > 1 { format!("mean of {seeds} seeds") } else { "1 seed".to_string() })
+        .label(seeds.mean_label())
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
     if let Some((y, label)) = reference {
         let x_max = curve.last().map_or(1.0, |p| p.0 as f64);
@@ -759,13 +783,12 @@ where
     let (header, body) = root.split_vertically(50);
     title_header(&header, title)?;
     let panels = body.split_evenly((2, 2));
-    let seeds = runs.len();
     let episode_bounds = phase_boundaries(runs[0]);
     let rewards: Vec<Vec<f64>> = runs.iter().map(|r| ema(&r.episodes.iter().map(|e| e.1).collect::<Vec<_>>(), alpha)).collect();
     let reward_curve: Vec<(usize, (f64, f64, f64))> = across_seeds(&rewards).into_iter().enumerate().collect();
     let smoothed = format!("EMA, α = {alpha}");
     // The paper's linear reward panel.
-    panel(&panels[0], "reward per episode", "episode", &format!("return ({smoothed})"), &thin(&reward_curve, 1500), &episode_bounds, seeds, YAxis::Linear, None)?;
+    panel(&panels[0], "reward per episode", "episode", &format!("return ({smoothed})"), &thin(&reward_curve, 1500), &episode_bounds, SeedCount::of(&rewards), YAxis::Linear, None)?;
     let update_bounds = update_boundaries(runs[0], &episode_bounds);
     let losses: [LossPanel; 3] =
         [("critic 1 loss", |u| u.critic_1_loss, YAxis::Log), ("critic 2 loss", |u| u.critic_2_loss, YAxis::Log), ("actor loss", |u| u.actor_loss, YAxis::Robust)];
@@ -778,7 +801,7 @@ where
             area.titled(&format!("{name}: no updates recorded"), ("sans-serif", 16))?;
             continue;
         }
-        panel(area, &format!("{name} per update"), "update", &format!("loss ({smoothed})"), &thin(&curve, 1500), &update_bounds, seeds, axis, None)?;
+        panel(area, &format!("{name} per update"), "update", &format!("loss ({smoothed})"), &thin(&curve, 1500), &update_bounds, SeedCount::of(&series), axis, None)?;
     }
     Ok(())
 }
@@ -805,11 +828,13 @@ where
     let h_label = format!("uniform actions: {} · ln 2 = {uniform_entropy:.2} nats", crate::env::kitchen::ROBOT_DOFS);
     let smoothed = format!("EMA, α = {alpha}");
     let stride = first.update_stride;
-    let series = |pick: fn(&CriticPolicy) -> f64| -> Vec<(usize, (f64, f64, f64))> {
-        let per_seed: Vec<Vec<f64>> = runs.iter().map(|r| r.updates.iter().filter_map(|u| u.critic_policy.as_ref().map(pick)).collect()).collect();
-        across_seeds(&per_seed).into_iter().enumerate().map(|(i, v)| (i * stride, v)).collect()
+    let per_seed = |pick: fn(&CriticPolicy) -> f64| -> Vec<Vec<f64>> {
+        runs.iter().map(|r| r.updates.iter().filter_map(|u| u.critic_policy.as_ref().map(pick)).collect()).collect()
     };
-    let seeds = runs.len();
+    let series = |pick: fn(&CriticPolicy) -> f64| -> Vec<(usize, (f64, f64, f64))> {
+        across_seeds(&per_seed(pick)).into_iter().enumerate().map(|(i, v)| (i * stride, v)).collect()
+    };
+    let seeds = SeedCount::of(&per_seed(|c| c.mean_q));
     let mean_q = thin(&series(|c| c.mean_q), 1500);
     let q_axis = runaway_axis(&mean_q.iter().map(|(_, (m, _, _))| *m).collect::<Vec<f64>>());
     panel(&panels[0], "mean min(Q1, Q2) of the mini-batch", "update", &format!("Q ({smoothed})"), &mean_q, &update_bounds, seeds, q_axis, uniform_value.zip(q_label.as_deref()))?;
@@ -1486,6 +1511,16 @@ mod tests {
         // Negative values have no place on a log axis, however wide the range.
         let through_zero: Vec<f64> = (0..1000).map(|i| -50.0 + 1e6 * i as f64).collect();
         assert_eq!(runaway_axis(&through_zero), YAxis::Robust);
+    }
+
+    #[test]
+    fn a_mean_over_seeds_of_different_lengths_says_how_many_remain() {
+        let series = |lengths: &[usize]| -> Vec<Vec<f64>> { lengths.iter().map(|&n| vec![1.0; n]).collect() };
+        assert_eq!(SeedCount::of(&series(&[1400, 1400])).mean_label(), "mean of 2 seeds");
+        // Two runs ended, two still early on (an unfinished seed must not pass for a whole one).
+        assert_eq!(SeedCount::of(&series(&[1400, 1400, 33, 84])).mean_label(), "mean of 4 seeds (2 where the others end)");
+        // A run with no updates yet is no seed of a loss curve.
+        assert_eq!(SeedCount::of(&series(&[500, 0])).mean_label(), "1 seed");
     }
 
     #[test]
