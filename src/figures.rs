@@ -831,11 +831,13 @@ where
     let per_seed = |pick: fn(&CriticPolicy) -> f64| -> Vec<Vec<f64>> {
         runs.iter().map(|r| r.updates.iter().filter_map(|u| u.critic_policy.as_ref().map(pick)).collect()).collect()
     };
-    let series = |pick: fn(&CriticPolicy) -> f64| -> Vec<(usize, (f64, f64, f64))> {
-        across_seeds(&per_seed(pick)).into_iter().enumerate().map(|(i, v)| (i * stride, v)).collect()
+    let curve = |per_seed: &[Vec<f64>]| -> Vec<(usize, (f64, f64, f64))> {
+        across_seeds(per_seed).into_iter().enumerate().map(|(i, v)| (i * stride, v)).collect()
     };
-    let seeds = SeedCount::of(&per_seed(|c| c.mean_q));
-    let mean_q = thin(&series(|c| c.mean_q), 1500);
+    let series = |pick: fn(&CriticPolicy) -> f64| curve(&per_seed(pick));
+    let mean_q_per_seed = per_seed(|c| c.mean_q);
+    let seeds = SeedCount::of(&mean_q_per_seed);
+    let mean_q = thin(&curve(&mean_q_per_seed), 1500);
     let q_axis = runaway_axis(&mean_q.iter().map(|(_, (m, _, _))| *m).collect::<Vec<f64>>());
     panel(&panels[0], "mean min(Q1, Q2) of the mini-batch", "update", &format!("Q ({smoothed})"), &mean_q, &update_bounds, seeds, q_axis, uniform_value.zip(q_label.as_deref()))?;
     panel(&panels[1], "policy entropy, −mean log π", "update", &format!("nats ({smoothed})"), &thin(&series(|c| c.entropy), 1500), &update_bounds, seeds, YAxis::Linear, Some((uniform_entropy, &h_label)))?;

@@ -357,6 +357,11 @@ fn setting_here(spec: &RunSpec) -> String {
     backend_setting(&crate::sim::library_version_string(), spec.run.sac.precision.effective().name())
 }
 
+/// The kernel this CPU computes `spec`'s products with ([`Manifest::product_kernel`]).
+pub fn kernel_here(spec: &RunSpec) -> String {
+    crate::onednn::product_kernel(spec.run.sac.precision.effective() == crate::agent::Precision::Bf16)
+}
+
 /// A run folder's manifest, if it has a readable one.
 pub fn read_manifest(dir: &Path) -> Option<Manifest> {
     let text = std::fs::read_to_string(dir.join(MANIFEST)).ok()?;
@@ -985,7 +990,7 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         wall_seconds: 0.0,
         threads: context.threads,
         earlier_commits: Vec::new(),
-        product_kernel: crate::onednn::product_kernel(spec.run.sac.precision.effective() == crate::agent::Precision::Bf16),
+        product_kernel: kernel_here(spec),
     };
     if let (Some(previous), true) = (read_manifest(dir), resume.is_some()) {
         manifest.started = previous.started;

@@ -94,8 +94,8 @@ pub fn verify_run(run_dir: &Path, episodes: usize, cache: &Cache) -> anyhow::Res
         run_dir.display(),
         manifest.precision
     );
-    let kernel = crate::onednn::product_kernel(spec.run.sac.precision.effective() == crate::agent::Precision::Bf16);
-    let recorded_kernel = manifest.product_kernel.split(crate::sweep::KERNEL_THEN).next().unwrap_or_default();
+    let kernel = sweep::kernel_here(&spec);
+    let recorded_kernel = manifest.product_kernel.split(sweep::KERNEL_THEN).next().unwrap_or_default();
     anyhow::ensure!(
         recorded_kernel.is_empty() || recorded_kernel == kernel,
         "{}: recorded on a CPU where oneDNN's products ran in `{}`, and on this one they run in `{kernel}`: other vector units sum \
