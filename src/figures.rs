@@ -863,14 +863,15 @@ fn success_rate(episodes: &[(usize, f64, bool, usize)], window: usize) -> Vec<f6
     out
 }
 
-/// Mean over seeds and its 95 % bootstrap band at each x.
+/// Mean over seeds and its 95 % bootstrap band at each x, over the seeds that reach it: a curve
+/// goes on to its longest seed (cut at the shortest, one interrupted run would cut every seed).
 fn mean_band(series: &[Vec<f64>], resamples: usize, points: usize) -> Vec<(usize, (f64, f64, f64))> {
-    let len = series.iter().map(Vec::len).min().unwrap_or(0);
+    let len = series.iter().map(Vec::len).max().unwrap_or(0);
     let step = len.div_ceil(points.max(1)).max(1);
     (0..len)
         .step_by(step)
         .map(|i| {
-            let values: Vec<f64> = series.iter().map(|s| s[i]).collect();
+            let values: Vec<f64> = series.iter().filter_map(|s| s.get(i).copied()).collect();
             let (lo, hi) = bootstrap_mean_ci(&values, resamples, 0.95, i as u64);
             (i, (mean(&values), lo, hi))
         })
@@ -890,20 +891,24 @@ where
         let mut curves = Vec::new();
         for (method, runs) in by_method {
             let rates: Vec<Vec<f64>> = runs.iter().map(|r| success_rate(&r.episodes, options.success_window)).collect();
-            let curve: Vec<(f64, (f64, f64, f64))> = if by_steps {
-                // Each seed as a step function of env steps, on a common grid.
-                let end = runs.iter().filter_map(|r| r.episodes.last().map(|e| e.3)).min().unwrap_or(0);
+            let (seeds, curve): (SeedCount, Vec<(f64, (f64, f64, f64))>) = if by_steps {
+                // Each seed as a step function of env steps, on a common grid up to its last
+                // episode's end (runs that succeed end their episodes early, so take fewer steps).
+                let end = runs.iter().filter_map(|r| r.episodes.last().map(|e| e.3)).max().unwrap_or(0);
                 let grid: Vec<usize> = (1..=200).map(|g| g * end / 200).collect();
                 let on_grid: Vec<Vec<f64>> = runs
                     .iter()
                     .zip(&rates)
-                    .map(|(r, rate)| grid.iter().map(|&g| r.episodes.iter().rposition(|e| e.3 <= g).map_or(0.0, |i| rate[i])).collect())
+                    .map(|(r, rate)| {
+                        let last = r.episodes.last().map_or(0, |e| e.3);
+                        grid.iter().take_while(|&&g| g <= last).map(|&g| r.episodes.iter().rposition(|e| e.3 <= g).map_or(0.0, |i| rate[i])).collect()
+                    })
                     .collect();
-                mean_band(&on_grid, options.resamples, 200).into_iter().map(|(i, v)| (grid[i] as f64, v)).collect()
+                (SeedCount::of(&on_grid), mean_band(&on_grid, options.resamples, 200).into_iter().map(|(i, v)| (grid[i] as f64, v)).collect())
             } else {
-                mean_band(&rates, options.resamples, 300).into_iter().map(|(i, v)| (i as f64 + 1.0, v)).collect()
+                (SeedCount::of(&rates), mean_band(&rates, options.resamples, 300).into_iter().map(|(i, v)| (i as f64 + 1.0, v)).collect())
             };
-            curves.push((*method, runs.len(), curve));
+            curves.push((*method, seeds, curve));
         }
         let x_max = curves.iter().flat_map(|(_, _, c)| c.last().map(|p| p.0)).fold(1.0, f64::max);
         let mut chart = ChartBuilder::on(area)
@@ -923,14 +928,14 @@ where
             .draw()?;
         for (method, seeds, curve) in &curves {
             let colour = method_colour(*method);
-            if *seeds > 1 {
+            if seeds.most > 1 {
                 let mut band: Vec<(f64, f64)> = curve.iter().map(|(x, (_, _, hi))| (*x, *hi)).collect();
                 band.extend(curve.iter().rev().map(|(x, (_, lo, _))| (*x, *lo)));
                 chart.draw_series(std::iter::once(Polygon::new(band, colour.mix(0.15).filled())))?;
             }
             chart
                 .draw_series(LineSeries::new(curve.iter().map(|(x, (m, _, _))| (*x, *m)), colour.stroke_width(1)))?
-                .label(if *seeds > 1 { format!("{method} (mean of {seeds} seeds, 95 % bootstrap band)") } else { format!("{method} (1 seed)") })
+                .label(if seeds.most > 1 { format!("{method} ({}, 95 % bootstrap band)", seeds.mean_label()) } else { format!("{method} (1 seed)") })
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
         }
         chart.configure_series_labels().position(SeriesLabelPosition::UpperLeft).label_font(("sans-serif", 13)).background_style(WHITE.mix(0.85)).border_style(BLACK.mix(0.5)).draw()?;
@@ -1523,6 +1528,23 @@ mod tests {
         assert_eq!(SeedCount::of(&series(&[1400, 1400, 33, 84])).mean_label(), "mean of 4 seeds (2 where the others end)");
         // A run with no updates yet is no seed of a loss curve.
         assert_eq!(SeedCount::of(&series(&[500, 0])).mean_label(), "1 seed");
+    }
+
+    #[test]
+    fn a_success_curve_goes_on_to_its_longest_seed_over_the_seeds_that_reach_it() {
+        // Two seeds of 400 episodes and one interrupted at 100: the curve is not cut at 100.
+        let series = vec![vec![1.0; 400], vec![0.0; 400], vec![0.5; 100]];
+        let band = mean_band(&series, 200, 400);
+        assert_eq!(band.len(), 400);
+        assert_eq!(band[0].1 .0, 0.5);
+        assert_eq!(band[99].1 .0, 0.5);
+        // Past the short seed, the mean is over the two that reach there.
+        assert_eq!(band[100].1 .0, 0.5);
+        let (lo, hi) = (band[399].1 .1, band[399].1 .2);
+        assert!(lo >= 0.0 && hi <= 1.0 && lo <= 0.5 && hi >= 0.5, "band ({lo}, {hi})");
+        let mean_of_short_and_long = mean_band(&[vec![0.0; 10], vec![1.0; 20]], 100, 20);
+        assert_eq!(mean_of_short_and_long[5].1 .0, 0.5);
+        assert_eq!(mean_of_short_and_long[15].1, (1.0, 1.0, 1.0), "one seed left: its value, no band");
     }
 
     #[test]
