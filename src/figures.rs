@@ -878,6 +878,10 @@ fn mean_band(series: &[Vec<f64>], resamples: usize, points: usize) -> Vec<(usize
         .collect()
 }
 
+/// The success panels' y range: from just below 0, so a method that never succeeds shows as a line
+/// above the axis.
+const SUCCESS_AXIS: std::ops::Range<f64> = -0.03..1.05;
+
 /// Success rate against episodes and against env steps, one line per method, for one task.
 fn draw_comparison<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, by_method: &[(Method, Vec<&Run>)], options: &FigureOptions) -> PlotResult
 where
@@ -916,8 +920,7 @@ where
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            // From just below 0, so a method that never succeeds shows as a line above the axis.
-            .build_cartesian_2d(0.0..x_max, -0.03..1.05)?;
+            .build_cartesian_2d(0.0..x_max, SUCCESS_AXIS)?;
         chart
             .configure_mesh()
             .x_desc(if by_steps { "env steps" } else { "episode" })
@@ -926,19 +929,24 @@ where
             .label_style(("sans-serif", 13))
             .axis_desc_style(("sans-serif", 14))
             .draw()?;
-        for (method, seeds, curve) in &curves {
+        for (k, (method, seeds, curve)) in curves.iter().enumerate() {
             let colour = method_colour(*method);
+            // Each line wider than the ones drawn over it: methods that never succeed all lie
+            // at 0, and the last drawn would hide the others.
+            let width = curves.len() - k;
             if seeds.most > 1 {
                 let mut band: Vec<(f64, f64)> = curve.iter().map(|(x, (_, _, hi))| (*x, *hi)).collect();
                 band.extend(curve.iter().rev().map(|(x, (_, lo, _))| (*x, *lo)));
                 chart.draw_series(std::iter::once(Polygon::new(band, colour.mix(0.15).filled())))?;
             }
             chart
-                .draw_series(LineSeries::new(curve.iter().map(|(x, (m, _, _))| (*x, *m)), colour.stroke_width(1)))?
+                .draw_series(LineSeries::new(curve.iter().map(|(x, (m, _, _))| (*x, *m)), colour.stroke_width(width as u32)))?
                 .label(if seeds.most > 1 { format!("{method} ({}, 95 % bootstrap band)", seeds.mean_label()) } else { format!("{method} (1 seed)") })
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(width as u32 + 1)));
         }
-        chart.configure_series_labels().position(SeriesLabelPosition::UpperLeft).label_font(("sans-serif", 13)).background_style(WHITE.mix(0.85)).border_style(BLACK.mix(0.5)).draw()?;
+        let drawn: Vec<(f64, f64)> =
+            curves.iter().flat_map(|(_, _, c)| c.iter().flat_map(|(x, (m, lo, hi))| [*m, *lo, *hi].map(|y| (x / x_max, (y - SUCCESS_AXIS.start) / (SUCCESS_AXIS.end - SUCCESS_AXIS.start))))).collect();
+        chart.configure_series_labels().position(legend_position(&drawn)).label_font(("sans-serif", 13)).background_style(WHITE.mix(0.85)).border_style(BLACK.mix(0.5)).draw()?;
     }
     Ok(())
 }
