@@ -1541,11 +1541,10 @@ mod tests {
     #[test]
     fn a_success_curve_goes_on_to_its_longest_seed_over_the_seeds_that_reach_it() {
         // Two seeds of 400 episodes and one interrupted at 100: the curve is not cut at 100.
-        let series = vec![vec![1.0; 400], vec![0.0; 400], vec![0.5; 100]];
+        let series = vec![vec![1.0; 400], vec![0.0; 400], vec![0.25; 100]];
         let band = mean_band(&series, 200, 400);
         assert_eq!(band.len(), 400);
-        assert_eq!(band[0].1 .0, 0.5);
-        assert_eq!(band[99].1 .0, 0.5);
+        assert!((band[0].1 .0 - 1.25 / 3.0).abs() < 1e-12 && (band[99].1 .0 - 1.25 / 3.0).abs() < 1e-12, "{:?}", band[99]);
         // Past the short seed, the mean is over the two that reach there.
         assert_eq!(band[100].1 .0, 0.5);
         let (lo, hi) = (band[399].1 .1, band[399].1 .2);
