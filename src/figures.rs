@@ -941,7 +941,7 @@ where
             }
             chart
                 .draw_series(LineSeries::new(curve.iter().map(|(x, (m, _, _))| (*x, *m)), colour.stroke_width(width as u32)))?
-                .label(if seeds.most > 1 { format!("{method} ({}, 95 % bootstrap band)", seeds.mean_label()) } else { format!("{method} (1 seed)") })
+                .label(format!("{method} ({}{})", seeds.mean_label(), if seeds.most > 1 { ", 95 % bootstrap band" } else { "" }))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(width as u32 + 1)));
         }
         let drawn: Vec<(f64, f64)> =
