@@ -466,4 +466,23 @@ mod tests {
         let err = error_of(&GOOD.replace("[sac]", "[env]\nmax_episode_steps = 0\n[sac]"));
         assert_eq!(err.key, "env.max_episode_steps");
     }
+
+    /// The experiment files the README and the committed results name are a user's commands: each
+    /// must load as it is (a key renamed in the code would otherwise break one unnoticed).
+    #[test]
+    fn every_committed_experiment_file_loads() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|entry| entry.unwrap().path())
+            .filter(|path| path.extension().is_some_and(|ext| ext == "toml"))
+            .collect();
+        files.sort();
+        assert!(files.len() >= 10, "{} experiment files in {}", files.len(), dir.display());
+        for file in &files {
+            let experiment = Experiment::load(file).unwrap_or_else(|err| panic!("{err}"));
+            assert!(!experiment.runs.is_empty(), "{}: no runs", file.display());
+            assert_eq!(experiment.name, file.file_stem().unwrap().to_string_lossy(), "{}", file.display());
+        }
+    }
 }
