@@ -184,6 +184,14 @@ fn backends<'a>(runs: impl IntoIterator<Item = &'a Run>) -> BTreeMap<String, usi
     counts
 }
 
+/// What a title says about the demonstrations of its runs: a mark where any of them learned
+/// from scripted ones, nothing where none did (vanilla SAC uses no demonstrations, so its
+/// figures carry no mark even in a sweep whose other methods do).
+fn demonstrations_label<'a>(runs: impl IntoIterator<Item = &'a Run>) -> &'static str {
+    let synthetic = runs.into_iter().any(|r| r.manifest.demonstrations.as_ref().is_some_and(|d| d.synthetic));
+    if synthetic { " (synthetic scripted demonstrations)" } else { "" }
+}
+
 /// What a title says about the backends of its runs: ", MuJoCo 2.2.2", or a loud mark when
 /// they differ.
 fn backend_label(backends: &BTreeMap<String, usize>) -> String {
@@ -1049,8 +1057,6 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
     let out = folder.join("figures");
     std::fs::create_dir_all(&out)?;
     let mut files = Vec::new();
-    let synthetic = runs.iter().any(|r| r.manifest.demonstrations.as_ref().is_some_and(|d| d.synthetic));
-    let demo_label = if synthetic { " (synthetic scripted demonstrations)" } else { "" };
     let all_backends = backends(&runs);
     if all_backends.len() > 1 {
         warnings.push(format!(
@@ -1077,6 +1083,7 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
             .filter(|r| r.manifest.status.is_unfinished())
             .map(|r| format!("seed {} at {}/{}, {}", r.spec.seed, r.episodes.len(), r.spec.run.schedule.total_episodes(), unfinished_state(r)))
             .collect();
+        let demo_label = demonstrations_label(group.iter().copied());
         let title = format!(
             "{}{task}, {method}{demo_label}{}{}{}",
             paper_figure(*method, *task).map(|n| format!("Paper Figure {n}: ")).unwrap_or_default(),
@@ -1099,6 +1106,7 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
     for task in &tasks {
         let by_method: Vec<(Method, Vec<&Run>)> = Method::ALL.iter().filter_map(|m| groups.get(&(*task, *m)).map(|g| (*m, g.clone()))).collect();
         let stem = format!("success-{}", task.slug());
+        let demo_label = demonstrations_label(by_method.iter().flat_map(|(_, g)| g.iter().copied()));
         let title = format!("{task}: success rate of the three methods{demo_label}{}", backend_label(&backends(by_method.iter().flat_map(|(_, g)| g.iter().copied()))));
         render!(files, out, stem, (1600, 700), |root| draw_comparison(&root, &title, &by_method, options));
         comparisons.push((*task, stem));
@@ -1106,7 +1114,8 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
     let scores = final_scores(&runs, options.resamples);
     let left_out = runs.iter().filter(|r| r.manifest.status.is_unfinished() && !r.episodes.is_empty()).count();
     let final_title = format!(
-        "Final success per method and task{demo_label}{}{}",
+        "Final success per method and task{}{}{}",
+        demonstrations_label(&runs),
         backend_label(&all_backends),
         if left_out == 0 { String::new() } else { format!(" — ended runs only ({left_out} unfinished left out)") }
     );

@@ -92,6 +92,15 @@ fn figures_of_a_sweep() {
         }
     }
 
+    // Titles name the scripted demonstrations only where the drawn runs learned from them.
+    let svg = |stem: &str| std::fs::read_to_string(folder.join("figures").join(format!("{stem}.svg"))).unwrap();
+    for stem in ["figure-4-microwave-sac-demos", "figure-5-microwave-three-phase", "critic-policy-slide-cabinet-three-phase", "success-microwave", "final-success"] {
+        assert!(svg(stem).contains("synthetic scripted demonstrations"), "{stem}: its runs used scripted demonstrations");
+    }
+    for stem in ["figure-3-microwave-sac", "training-slide-cabinet-sac", "critic-policy-microwave-sac"] {
+        assert!(!svg(stem).contains("synthetic scripted demonstrations"), "{stem}: vanilla SAC uses no demonstrations");
+    }
+
     // The report's table: one row per (task, method), means over seeds from summary.csv.
     let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
     assert!(report.contains("**SYNTHETIC**"), "the demonstrations are labelled synthetic");
