@@ -1106,8 +1106,8 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
     for task in &tasks {
         let by_method: Vec<(Method, Vec<&Run>)> = Method::ALL.iter().filter_map(|m| groups.get(&(*task, *m)).map(|g| (*m, g.clone()))).collect();
         let stem = format!("success-{}", task.slug());
-        let demo_label = demonstrations_label(by_method.iter().flat_map(|(_, g)| g.iter().copied()));
-        let title = format!("{task}: success rate of the three methods{demo_label}{}", backend_label(&backends(by_method.iter().flat_map(|(_, g)| g.iter().copied()))));
+        let drawn: Vec<&Run> = by_method.iter().flat_map(|(_, g)| g.iter().copied()).collect();
+        let title = format!("{task}: success rate of the three methods{}{}", demonstrations_label(drawn.iter().copied()), backend_label(&backends(drawn.iter().copied())));
         render!(files, out, stem, (1600, 700), |root| draw_comparison(&root, &title, &by_method, options));
         comparisons.push((*task, stem));
     }
