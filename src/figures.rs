@@ -1145,6 +1145,8 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
                     if earlier.exists() {
                         let shows = std::fs::read_to_string(earlier.with_extension("txt")).map(|l| format!("{}; ", l.trim())).unwrap_or_default();
                         snapshots.push((number, task, Some(earlier), format!("{shows}drawn by an earlier `figures`, not redrawn here: {e:#}")));
+                    } else {
+                        snapshots.push((number, task, None, format!("not drawn: {e:#}")));
                     }
                     warnings.push(format!("Figure {number} ({task}) not drawn: {e:#}"));
                 }
@@ -1178,13 +1180,38 @@ fn snapshot_path(out: &Path, number: u32, task: Task) -> PathBuf {
 
 /// Figure `number`: frames of the first successful evaluation episode (the run's own
 /// evaluation seeds) of a finished three-phase run's saved policy on `task`, lowest seed
-/// first; PNG only (the frames are pixels). Returns the file and which run and episode it shows.
-
+/// first; PNG only (the frames are pixels). Returns the file and which run and episode it shows;
+/// an error where a run that succeeded cannot be replayed here (another backend or precision, or
+/// its weights absent) and no other run was drawn, so that the caller keeps an earlier figure.
 fn snapshot_figure(runs: &[Run], number: u32, task: Task, out: &Path) -> anyhow::Result<Option<(PathBuf, String)>> {
     let mut candidates: Vec<&Run> = runs.iter().filter(|r| r.spec.task == task && r.spec.method == Method::ThreePhase && r.manifest.status == RunStatus::Done).collect();
     candidates.sort_by_key(|r| r.spec.seed);
+    // Why a run that succeeded in its last evaluation could not be replayed: its card is here
+    // but its weights are not (a clone keeps only some), or they do not load.
+    let mut unreadable = None;
     for run in candidates {
-        let Ok(policy) = crate::policy::Policy::load(&run.dir) else { continue };
+        // The run's last evaluation used its final policy on its evaluation seeds: only if it
+        // succeeded there is one of those episodes worth replaying (the others are not tried:
+        // a 500-step episode is seconds to minutes of physics).
+        let Some((episodes, success_rate)) = last_evaluation(&run.dir, run.spec.run.schedule.total_episodes()) else { continue };
+        if success_rate <= 0.0 {
+            continue;
+        }
+        let card = run.dir.join(crate::policy::FOLDER).join(crate::policy::CARD);
+        let policy = match crate::policy::Policy::load(&run.dir) {
+            Ok(policy) => policy,
+            Err(e) => {
+                if card.exists() && unreadable.is_none() {
+                    let actor = run.dir.join(crate::policy::FOLDER).join(crate::policy::ACTOR);
+                    unreadable = Some(if actor.exists() {
+                        format!("{}'s policy does not load: {e}", run.spec.label())
+                    } else {
+                        format!("{}'s policy weights ({}/{}) are not in its folder", run.spec.label(), crate::policy::FOLDER, crate::policy::ACTOR)
+                    });
+                }
+                continue;
+            }
+        };
         if !policy.card.final_policy {
             continue;
         }
@@ -1196,13 +1223,6 @@ fn snapshot_figure(runs: &[Run], number: u32, task: Task, out: &Path) -> anyhow:
             run.manifest.backend,
             crate::sim::backend()
         );
-        // The run's last evaluation used this policy on its evaluation seeds: only if it
-        // succeeded there is one of those episodes worth replaying (the others are not tried:
-        // a 500-step episode is seconds to minutes of physics).
-        let Some((episodes, success_rate)) = last_evaluation(&run.dir, run.spec.run.schedule.total_episodes()) else { continue };
-        if success_rate <= 0.0 {
-            continue;
-        }
         if let Some(reason) = policy.precision_differs_here() {
             anyhow::bail!("{}'s policy: {reason}", run.spec.label());
         }
@@ -1236,7 +1256,10 @@ fn snapshot_figure(runs: &[Run], number: u32, task: Task, out: &Path) -> anyhow:
         crate::atomic_file::write_atomically(&path.with_extension("txt"), |w| std::io::Write::write_all(w, label.as_bytes()))?;
         return Ok(Some((path, label)));
     }
-    Ok(None)
+    match unreadable {
+        Some(why) => anyhow::bail!(why),
+        None => Ok(None),
+    }
 }
 
 /// The report's section on the physics backend: one line, or a loud warning and which run used

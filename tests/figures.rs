@@ -246,6 +246,33 @@ fn figures_of_a_sweep() {
         let svg = std::fs::read_to_string(folder.join(format!("figures/{stem}.svg"))).unwrap();
         assert_eq!(svg.contains("MIXED BACKENDS"), mixed, "{stem}");
     }
+
+    // A snapshot figure whose policy succeeded but whose weights are not here (a clone keeps
+    // only some): said so, and a figure drawn before from those weights stays linked.
+    let run = folder.join("slide-cabinet/three-phase/seed-0");
+    // The tiny runs are not evaluated: a last evaluation after their last episode is written.
+    std::fs::remove_file(run.join("evaluations.parquet")).unwrap();
+    let header = std::fs::read_to_string(run.join("evaluations.csv")).unwrap();
+    std::fs::write(run.join("evaluations.csv"), format!("{}\n3,36,5,60.0,0.6\n", header.trim_end())).unwrap();
+    let mut evaluations = kitchen_sac::metrics::read_table(&run, "evaluations").unwrap();
+    kitchen_sac::metrics::write_table(&mut evaluations, &run, "evaluations").unwrap();
+    std::fs::remove_file(run.join("policy/actor.safetensors")).unwrap();
+    let figure_11 = |report: &str| report.lines().find(|l| l.starts_with("- Figure 11 (slide cabinet)")).unwrap_or_else(|| panic!("{report}")).to_string();
+    let out = figures(&folder);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
+    assert_eq!(figure_11(&report), "- Figure 11 (slide cabinet): not drawn: slide cabinet / three-phase / seed 0's policy weights (policy/actor.safetensors) are not in its folder");
+    let earlier = folder.join("figures/figure-11-slide-cabinet-snapshots.png");
+    std::fs::write(&earlier, b"drawn before").unwrap();
+    std::fs::write(earlier.with_extension("txt"), "three-phase / seed 0, evaluation episode on env seed 1000001 (9 steps)").unwrap();
+    let out = figures(&folder);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
+    assert_eq!(
+        figure_11(&report),
+        "- Figure 11 (slide cabinet), frames of a successful episode: [PNG](figures/figure-11-slide-cabinet-snapshots.png) — three-phase / seed 0, evaluation episode on env seed 1000001 (9 steps); drawn by an earlier `figures`, not redrawn here: slide cabinet / three-phase / seed 0's policy weights (policy/actor.safetensors) are not in its folder"
+    );
+    assert_eq!(std::fs::read(&earlier).unwrap(), b"drawn before", "the earlier figure is kept as it was");
 }
 
 #[test]
