@@ -1130,11 +1130,13 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
                     snapshots.push((number, task, Some(file), label));
                 }
                 Ok(None) if runs.iter().any(|r| r.spec.task == task) => {
-                    let with_policy = runs.iter().any(|r| r.spec.task == task && r.spec.method == Method::ThreePhase && r.dir.join(crate::policy::FOLDER).join(crate::policy::CARD).exists());
-                    let why = if with_policy {
-                        "no finished three-phase run's saved policy succeeded in its last evaluation".to_string()
+                    let ended: Vec<&Run> = runs.iter().filter(|r| r.spec.task == task && r.spec.method == Method::ThreePhase && r.manifest.status == RunStatus::Done).collect();
+                    let why = if ended.is_empty() {
+                        "no three-phase run of this task has ended"
+                    } else if ended.iter().any(|r| r.dir.join(crate::policy::FOLDER).join(crate::policy::CARD).exists()) {
+                        "no finished three-phase run's saved policy succeeded in its last evaluation"
                     } else {
-                        "no three-phase run of this task has a saved policy (runs made before policies were saved, or not finished)".to_string()
+                        "no finished three-phase run of this task has a saved policy (made before policies were saved)"
                     };
                     snapshots.push((number, task, None, format!("not drawn: {why}")));
                 }

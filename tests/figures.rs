@@ -127,6 +127,8 @@ fn figures_of_a_sweep() {
         assert!(report.contains(&format!("figures/{stem}.png")), "the report links {stem}");
     }
     assert!(report.contains("None: every run folder has its files."));
+    // No tiny run is evaluated after its last episode, so no snapshot figure is drawn, and why.
+    assert!(report.contains("- Figure 12 (microwave): not drawn: no finished three-phase run's saved policy succeeded in its last evaluation\n"), "{report}");
     // Q and entropy per phase, one row per run: three phases for three-phase SAC, one for the others.
     let critics = report.split("## Critics and policy").nth(1).unwrap().split("\n## ").next().unwrap();
     let row = critics.lines().find(|l| l.starts_with("| microwave | three-phase | 1 |")).unwrap_or_else(|| panic!("{critics}"));
