@@ -1130,7 +1130,7 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
                     snapshots.push((number, task, Some(file), label));
                 }
                 Ok(None) if runs.iter().any(|r| r.spec.task == task) => {
-                    let ended: Vec<&Run> = runs.iter().filter(|r| r.spec.task == task && r.spec.method == Method::ThreePhase && r.manifest.status == RunStatus::Done).collect();
+                    let ended = ended_three_phase_runs(&runs, task);
                     let why = if ended.is_empty() {
                         "no three-phase run of this task has ended"
                     } else if ended.iter().any(|r| r.dir.join(crate::policy::FOLDER).join(crate::policy::CARD).exists()) {
@@ -1176,6 +1176,13 @@ fn last_evaluation(dir: &Path, total_episodes: usize) -> Option<(usize, f64)> {
     (after == total_episodes).then_some((episodes, value("success_rate", DataType::Float64)?))
 }
 
+/// The three-phase runs of `task` that ended, lowest seed first: the ones a snapshot may show.
+fn ended_three_phase_runs(runs: &[Run], task: Task) -> Vec<&Run> {
+    let mut ended: Vec<&Run> = runs.iter().filter(|r| r.spec.task == task && r.spec.method == Method::ThreePhase && r.manifest.status == RunStatus::Done).collect();
+    ended.sort_by_key(|r| r.spec.seed);
+    ended
+}
+
 fn snapshot_path(out: &Path, number: u32, task: Task) -> PathBuf {
     out.join(format!("figure-{number}-{}-snapshots.png", task.slug()))
 }
@@ -1186,8 +1193,7 @@ fn snapshot_path(out: &Path, number: u32, task: Task) -> PathBuf {
 /// an error where a run that succeeded cannot be replayed here (another backend or precision, or
 /// its weights absent) and no other run was drawn, so that the caller keeps an earlier figure.
 fn snapshot_figure(runs: &[Run], number: u32, task: Task, out: &Path) -> anyhow::Result<Option<(PathBuf, String)>> {
-    let mut candidates: Vec<&Run> = runs.iter().filter(|r| r.spec.task == task && r.spec.method == Method::ThreePhase && r.manifest.status == RunStatus::Done).collect();
-    candidates.sort_by_key(|r| r.spec.seed);
+    let candidates = ended_three_phase_runs(runs, task);
     // Why a run that succeeded in its last evaluation could not be replayed: its card is here
     // but its weights are not (a clone keeps only some), or they do not load.
     let mut unreadable = None;
