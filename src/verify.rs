@@ -13,8 +13,10 @@
 //! A different MuJoCo release or precision cannot give the same numbers, nor can products that
 //! oneDNN computes with another kernel (another vector-unit family sums them in another order;
 //! the manifest names the kernel), so those are refused (with what to build instead or where to
-//! run it); a different commit is allowed and said: the check then tells
-//! whether the training arithmetic is unchanged between the two.
+//! run it). Allowed and said: a different commit (the check then tells whether the training
+//! arithmetic is unchanged between the two), and the same `brg:` kernel on a CPU with other
+//! extensions (`brg:avx512_core` on an AVX-512 CPU with or without BF16: the code is generated
+//! for the instruction set its name carries; see [`crate::onednn::same_kernel_code`]).
 //!
 //! Not for: a run's policy on fresh seeds (see `crate::evaluate`), or resuming a run (see
 //! `crate::sweep`).
@@ -97,7 +99,7 @@ pub fn verify_run(run_dir: &Path, episodes: usize, cache: &Cache) -> anyhow::Res
     let kernel = sweep::kernel_here(&spec);
     let recorded_kernel = manifest.product_kernel.split(sweep::KERNEL_THEN).next().unwrap_or_default();
     anyhow::ensure!(
-        recorded_kernel.is_empty() || recorded_kernel == kernel,
+        recorded_kernel.is_empty() || crate::onednn::same_kernel_code(recorded_kernel, &kernel),
         "{}: recorded on a CPU where oneDNN's products ran in `{}`, and on this one they run in `{kernel}`: other vector units sum \
          the products in another order, so the records cannot match bit for bit; verify it on a CPU like the one that made it",
         run_dir.display(),
@@ -108,6 +110,11 @@ pub fn verify_run(run_dir: &Path, episodes: usize, cache: &Cache) -> anyhow::Res
     let episodes = episodes.min(recorded_episodes.height());
 
     let mut notes = Vec::new();
+    if !recorded_kernel.is_empty() && recorded_kernel != kernel {
+        notes.push(format!(
+            "recorded where oneDNN's products ran in `{recorded_kernel}`, rerun in `{kernel}`: the same kernel code on a CPU with other extensions"
+        ));
+    }
     let this_commit = sweep::git_commit();
     if manifest.git_commit != this_commit {
         notes.push(format!(

@@ -85,6 +85,21 @@ fn the_first_episodes_rerun_give_the_same_records_and_a_changed_value_is_named()
     std::fs::write(&manifest_path, serde_json::to_string_pretty(&manifest).unwrap()).unwrap();
     let (out, text) = verify(&dir, &run, "4");
     assert!(!out.status.success() && text.contains("oneDNN's products ran in `brg:some_other_isa`"), "{text}");
+    // A `brg:` kernel names the instruction set it is generated for, so the same one on a CPU
+    // with other extensions is checked, and said; `gemm:jit` is named alike for every one, so
+    // only its full description counts.
+    let here = text.split("on this one they run in `").nth(1).and_then(|rest| rest.split('`').next()).expect("the refusal names the kernel here").to_string();
+    let code = here.split(" on ").next().unwrap().to_string();
+    manifest["product_kernel"] = format!("{code} on some_other_cpu").into();
+    std::fs::write(&manifest_path, serde_json::to_string_pretty(&manifest).unwrap()).unwrap();
+    let (out, text) = verify(&dir, &run, "4");
+    if code.starts_with("brg:") {
+        // Rerun and compared (the return changed above still differs).
+        assert!(out.status.code() == Some(1) && text.contains("NOT reproduced"), "{text}");
+        assert!(text.contains(&format!("note: recorded where oneDNN's products ran in `{code} on some_other_cpu`, rerun in `{here}`: the same kernel code")), "{text}");
+    } else {
+        assert!(!out.status.success() && text.contains("on this one they run in"), "{text}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -289,6 +289,15 @@ pub fn product_kernel(bf16: bool) -> String {
         .clone()
 }
 
+/// Whether two [`product_kernel`] descriptions name the same generated code, run on CPUs with
+/// other extensions: a `brg:<isa>` kernel is generated for the instruction set its name carries
+/// (e.g. `brg:avx512_core on avx512_core_bf16` and `brg:avx512_core on avx512_core`), while
+/// `gemm:jit` is named alike whatever it is generated for, so only its full description tells.
+pub fn same_kernel_code(a: &str, b: &str) -> bool {
+    let code = |kernel: &str| kernel.split_once(" on ").map(|(code, _)| code.to_string()).unwrap_or_else(|| kernel.to_string());
+    a == b || (code(a).starts_with("brg:") && code(a) == code(b))
+}
+
 /// Why bf16 matrix products would not run on the AMX units here, or `None` if they do: the CPU
 /// lacks AMX-BF16, or Linux refused the tile-data permission oneDNN requests (oneDNN then falls
 /// back silently to AVX-512 bf16, which is slower than f32, so the answer comes from the kernel
@@ -344,6 +353,15 @@ mod tests {
             assert!((got - want).abs() < 1e-5, "{dst:?} vs {expected:?}");
         }
         assert!(expected.iter().any(|&v| v == 0.0) && expected.iter().any(|&v| v > 0.0), "the case exercises the ReLU");
+    }
+
+    #[test]
+    fn a_brgemm_kernel_is_the_same_code_on_cpus_with_other_extensions_and_gemm_jit_is_not() {
+        assert!(same_kernel_code("gemm:jit on avx2", "gemm:jit on avx2"));
+        assert!(same_kernel_code("brg:avx512_core on avx512_core_bf16", "brg:avx512_core on avx512_core"));
+        assert!(!same_kernel_code("gemm:jit on avx2", "gemm:jit on avx512_core"), "gemm:jit's name does not say what it is generated for");
+        assert!(!same_kernel_code("brg:avx512_core on avx512_core", "brg:avx512_core_amx on avx512_core_amx"));
+        assert!(!same_kernel_code("brg:avx512_core on avx512_core", "gemm:jit on avx2"));
     }
 
     #[test]
