@@ -154,8 +154,9 @@ pub struct Manifest {
     pub earlier_commits: Vec<String>,
     /// The kernel oneDNN picked for the run's products on the CPU that ran it
     /// ([`crate::onednn::product_kernel`]; empty in older manifests): records repeat bit for
-    /// bit only on a CPU that picks the same code ([`crate::onednn::same_kernel_code`]). A run resumed on a CPU that picks another lists
-    /// both, the first records' first, joined by [`KERNEL_THEN`].
+    /// bit only on a CPU that picks the same code ([`crate::onednn::same_kernel_code`]). A run
+    /// resumed on a CPU that picks another lists both, the first records' first, joined by
+    /// [`KERNEL_THEN`].
     #[serde(default, skip_serializing_if = "String::is_empty")]
     pub product_kernel: String,
 }
