@@ -294,7 +294,9 @@ pub fn product_kernel(bf16: bool) -> String {
 /// (e.g. `brg:avx512_core on avx512_core_bf16` and `brg:avx512_core on avx512_core`), while
 /// `gemm:jit` is named alike whatever it is generated for, so only its full description tells.
 pub fn same_kernel_code(a: &str, b: &str) -> bool {
-    let code = |kernel: &str| kernel.split_once(" on ").map(|(code, _)| code.to_string()).unwrap_or_else(|| kernel.to_string());
+    fn code(kernel: &str) -> &str {
+        kernel.split(" on ").next().unwrap_or(kernel)
+    }
     a == b || (code(a).starts_with("brg:") && code(a) == code(b))
 }
 
