@@ -1461,7 +1461,7 @@ Actor-Critic* (code <https://github.com/keivalya/arm-manipulation-behavior-cloni
         "
 ## Success rates
 
-Share of successful episodes in each phase and over the last 100 episodes: mean over the seeds whose runs ended and its 95 % bootstrap interval ({} resamples), from `summary.csv`; an unfinished run is listed beside them with its records so far, and only where no run of a task and method has ended are the cells its records so far. The paper's numbers are its code's logs for three-phase SAC (one unseeded run each, human demonstrations; see `experiments/README.md` in the repository).
+Share of successful episodes in each phase and over the last 100 episodes: mean over the seeds whose runs ended and its 95 % bootstrap interval ({} resamples), from `summary.csv`; an unfinished run is listed beside them with its records so far, and only where no run of a task and method has ended are the cells the unfinished runs' records so far (pooled where there are several, each run's own beside them). The paper's numbers are its code's logs for three-phase SAC (one unseeded run each, human demonstrations; see `experiments/README.md` in the repository).
 
 ",
         options.resamples
@@ -1495,8 +1495,10 @@ Share of successful episodes in each phase and over the last 100 episodes: mean 
             .iter()
             .filter(|r| Ok(r.spec.task) == task.parse::<Task>() && r.spec.method.name() == method && r.manifest.status.is_unfinished())
             .map(|r| {
+                // Its own records so far wherever the cells are not its alone: beside a mean over
+                // ended runs, or pooled with other unfinished runs of other lengths.
                 let so_far = match unfinished_rows.iter().find(|&&i| summary_seeds[i] == Some(r.spec.seed)) {
-                    Some(&i) if !ended.is_empty() => {
+                    Some(&i) if !ended.is_empty() || unfinished_rows.len() > 1 => {
                         format!(" — so far {}", columns.iter().map(|c| c[i].map_or("–".to_string(), |v| format!("{v:.2}"))).collect::<Vec<_>>().join(" / "))
                     }
                     _ => String::new(),

@@ -209,6 +209,26 @@ fn figures_of_a_sweep() {
     let summary = std::fs::read_to_string(folder.join("summary.csv")).unwrap();
     assert!(summary.lines().any(|l| l.starts_with("microwave,three-phase,1,running,2,")), "{summary}");
     assert_eq!(summary_row(&summary), ended_row, "the final losses are kept");
+    // Where no run has ended, the cells pool the unfinished runs' records so far, and each run's
+    // own records, of its own length, stand beside them.
+    let others: Vec<(PathBuf, String)> = ["seed-0", "seed-2"]
+        .iter()
+        .map(|seed| {
+            let path = folder.join("microwave/three-phase").join(seed).join("manifest.json");
+            let text = std::fs::read_to_string(&path).unwrap();
+            std::fs::write(&path, text.replace("\"status\": \"done\"", "\"status\": \"running\"")).unwrap();
+            (path, text)
+        })
+        .collect();
+    let out = figures(&folder);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
+    let row = report.lines().find(|l| l.starts_with("| microwave | three-phase |")).unwrap_or_else(|| panic!("{report}"));
+    assert!(row.starts_with("| microwave | three-phase | 0 of 3 ended (**unfinished**, the cells are records so far: seed 0 at 3/3, running — so far "), "{row}");
+    assert!(row.contains("; seed 1 at 2/3, running — so far 1.00 / 0.00 / – / 0.50; seed 2 at 3/3, running — so far "), "{row}");
+    for (path, text) in others {
+        std::fs::write(path, text).unwrap();
+    }
     std::fs::write(&manifest_path, manifest).unwrap();
 
     // A run with a missing file is a marked gap, not a silent hole.
