@@ -161,8 +161,8 @@ impl LiveCsv {
     }
 }
 
-/// Reads a table: `stem.parquet` in `dir` if it exists (a run that ended), else `stem.csv` as
-/// far as its last whole line (a run still writing it).
+/// Reads a table: `stem.parquet` in `dir` if it exists (a run that ended or was stopped), else
+/// `stem.csv` as far as its last whole line (a run still writing it).
 pub fn read_table(dir: &Path, stem: &str) -> Result<DataFrame, MetricsError> {
     let parquet = dir.join(format!("{stem}.parquet"));
     if parquet.exists() {

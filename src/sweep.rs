@@ -8,7 +8,9 @@
 //!   the spare cores for their matrix multiplies and twin critics. The count is in each run's
 //!   manifest.
 //! - A run's `manifest.json` is written when it starts (`running`) and rewritten when it ends
-//!   (`done`, `diverged` or `failed` with the reason); every file is written atomically.
+//!   (`done`, `diverged` or `failed` with the reason) or a signal stops it (`interrupted`);
+//!   every file is written atomically. While it runs its tables are live CSV files; when it
+//!   ends or stops, the whole tables in CSV and Parquet.
 //! - Every `checkpoint_every` episodes (`[run]`, default 50) a run saves `checkpoint.bin`:
 //!   networks, optimisers, replay buffer, schedule position, every random stream, and the
 //!   records so far. A sweep run again on the same folder skips runs whose manifest says they
@@ -433,7 +435,7 @@ struct LiveTables {
 impl LiveTables {
     /// The tables holding `records` (none, or a checkpoint's): a resumed run's files cut back.
     fn create(dir: &Path, records: &MemorySink) -> Result<LiveTables, metrics::MetricsError> {
-        // Parquet tables are written when a run ends; one that goes on again has none.
+        // A running run has only its live CSV tables: the Parquet ones of its last stop are gone.
         for stem in ["episodes", "updates", "evaluations"] {
             let _ = std::fs::remove_file(dir.join(format!("{stem}.parquet")));
         }
@@ -1044,13 +1046,12 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
         let transitions: Vec<_> = demos.map(|set| set.transitions(spec.env.observation).collect()).unwrap_or_default();
         Ok(train_from(&mut env, &mut eval_env, &transitions, &spec.run, &mut sink, state)?)
     })();
-    // The whole tables replace the live ones, once the run has ended; an interrupted run keeps
-    // its live tables (they end at its checkpoint) and its checkpoint.
+    // The whole tables (CSV and Parquet) replace the live ones once no process writes them: when
+    // the run ends, and when a signal stops it (its records then end at its checkpoint, which it
+    // keeps), so a stopped run's folder is as readable as an ended one's until it is resumed.
     sink.live = None;
     let interrupted = matches!(result, Ok(RunOutcome::Interrupted { .. }));
-    if !interrupted {
-        write_records(dir, &sink.records)?;
-    }
+    write_records(dir, &sink.records)?;
     let records = &sink.records;
     manifest.episodes = records.episodes.len();
     manifest.env_steps = records.episodes.last().map_or(0, |e| e.env_steps);

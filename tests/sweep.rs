@@ -418,7 +418,12 @@ fn stopped_by(signal: &str, name: &str) {
     assert!(run_dir(&dir).join("checkpoint.bin").exists(), "a checkpoint where it stopped");
     let rows = std::fs::read_to_string(run_dir(&dir).join("episodes.csv")).unwrap().lines().count() - 1;
     assert_eq!(rows, episodes, "no episode after the checkpoint");
-    assert!(!run_dir(&dir).join("episodes.parquet").exists(), "an unfinished run has only its live tables");
+    // A stopped run's whole tables, as an ended run has them: the Parquet ones hold the CSV's rows.
+    for table in ["episodes", "evaluations"] {
+        let csv_rows = std::fs::read_to_string(run_dir(&dir).join(format!("{table}.csv"))).unwrap().lines().count() - 1;
+        let frame = kitchen_sac::metrics::read_parquet(&run_dir(&dir).join(format!("{table}.parquet"))).unwrap();
+        assert_eq!(frame.height(), csv_rows, "{table}.parquet of a stopped run");
+    }
     if signal == "-TERM" {
         // `bench train --from` times the unfinished run from its checkpoint and only reads the
         // folder: the resume below still gives the uninterrupted records.
