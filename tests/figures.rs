@@ -196,7 +196,7 @@ fn figures_of_a_sweep() {
     let out = figures(&folder);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    assert!(stderr.contains("gap: microwave/three-phase/seed-1: unfinished (running), 2 of 3 episodes so far"), "{stderr}");
+    assert!(stderr.contains("gap: microwave/three-phase/seed-1: unfinished (running), 2 of 3 episodes so far (drawn from its live tables)"), "{stderr}");
     let svg = std::fs::read_to_string(folder.join("figures/figure-5-microwave-three-phase.svg")).unwrap();
     assert!(svg.contains("UNFINISHED: seed 1 at 2/3, running"), "the figure marks the unfinished run");
     let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
@@ -221,7 +221,10 @@ fn figures_of_a_sweep() {
         })
         .collect();
     let out = figures(&folder);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    // Their whole tables are still there, as a run stopped by a signal leaves them.
+    assert!(stderr.contains("gap: microwave/three-phase/seed-0: unfinished (running), 3 of 3 episodes so far (drawn from its tables written when it stopped)"), "{stderr}");
     let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
     let row = report.lines().find(|l| l.starts_with("| microwave | three-phase |")).unwrap_or_else(|| panic!("{report}"));
     assert!(row.starts_with("| microwave | three-phase | 0 of 3 ended (**unfinished**, the cells are records so far: seed 0 at 3/3, running — so far "), "{row}");
