@@ -118,6 +118,14 @@ enum Command {
         #[arg(long, default_value_t = kitchen_sac::verify::DEFAULT_EPISODES)]
         episodes: usize,
     },
+    /// Write the Parquet copies of the episode and evaluation tables that run folders lack, from
+    /// their CSV ones: a run killed, or one stopped by a signal by a build older than commit
+    /// ad0f583 (which kept only its live CSV tables). Runs another process is running are left
+    /// alone; a run resumed later removes its Parquet tables again until it stops or ends.
+    Tables {
+        /// A run folder, a sweep folder (results/<sweep>) or a folder of sweeps.
+        folder: PathBuf,
+    },
     /// Look inside an unfinished run from its checkpoint: its critics' values and its policy's
     /// actions on the demonstrations and on its own transitions, and a mini-batch's make-up.
     Probe {
@@ -454,6 +462,21 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let verification = kitchen_sac::verify::verify_run(&run_dir, episodes, &kitchen_sac::demos::source::Cache::default_location())?;
             print!("{}", kitchen_sac::verify::format_verification(&verification));
             Ok(if verification.reproduced() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+        }
+        Command::Tables { folder } => {
+            use kitchen_sac::sweep::ParquetTables;
+            for (dir, tables) in kitchen_sac::sweep::write_missing_parquet(&folder)? {
+                let what = match tables {
+                    ParquetTables::Wrote(files) => {
+                        let files: Vec<String> = files.iter().map(|(file, rows)| format!("{file} ({rows} rows)")).collect();
+                        format!("wrote {}", files.join(", "))
+                    }
+                    ParquetTables::Complete => "has its Parquet tables".to_string(),
+                    ParquetTables::Running => "being run by another process, left alone".to_string(),
+                };
+                println!("{}: {what}", dir.display());
+            }
+            Ok(ExitCode::SUCCESS)
         }
         Command::Figures { folder, ema_alpha, resamples, no_snapshots } => {
             anyhow::ensure!(ema_alpha > 0.0 && ema_alpha <= 1.0, "--ema-alpha {ema_alpha}: expected a value in (0, 1]");

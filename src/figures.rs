@@ -288,8 +288,9 @@ fn read_runs(folder: &Path, alpha: f64) -> anyhow::Result<(Vec<Run>, Vec<String>
             if run.episodes.is_empty() {
                 gaps.push(format!("{relative}: still running (started {}), no records yet", run.manifest.started));
             } else {
-                // A run stopped by a signal wrote its whole tables; a running one has live CSV ones.
-                let tables = if dir.join("episodes.parquet").exists() { "its tables written when it stopped" } else { "its live tables" };
+                // A stopped run has its whole tables (written as it stopped, or by `tables` from its
+                // CSV ones once its process was gone); a running one has live CSV ones.
+                let tables = if dir.join("episodes.parquet").exists() { "its tables as it stopped" } else { "its live tables" };
                 gaps.push(format!(
                     "{relative}: unfinished ({}), {} of {} episodes so far (drawn from {tables})",
                     unfinished_state(&run),

@@ -10,6 +10,7 @@
 use std::path::{Path, PathBuf};
 
 use polars::prelude::*;
+use serde::de::DeserializeOwned;
 use serde::Serialize;
 
 use crate::atomic_file::write_atomically_at;
@@ -95,12 +96,16 @@ pub fn write_table(frame: &mut DataFrame, dir: &Path, stem: &str) -> Result<(), 
         CsvWriter::new(&mut file).include_header(true).finish(frame).map_err(std::io::Error::other)
     })
     .map_err(|e| MetricsError::new(&csv, e))?;
-    let parquet = dir.join(format!("{stem}.parquet"));
-    write_atomically_at(&parquet, |temporary| {
+    write_parquet(frame, &dir.join(format!("{stem}.parquet")))
+}
+
+/// Writes `frame` as the Parquet file `path`.
+pub fn write_parquet(frame: &mut DataFrame, path: &Path) -> Result<(), MetricsError> {
+    write_atomically_at(path, |temporary| {
         let file = std::fs::File::create(temporary)?;
         ParquetWriter::new(file).finish(frame).map(|_| ()).map_err(std::io::Error::other)
     })
-    .map_err(|e| MetricsError::new(&parquet, e))
+    .map_err(|e| MetricsError::new(path, e))
 }
 
 /// A CSV table that grows while a run goes on: rows are formatted into a pending chunk and
@@ -179,6 +184,19 @@ pub fn read_table(dir: &Path, stem: &str) -> Result<DataFrame, MetricsError> {
         .into_reader_with_file_handle(std::io::Cursor::new(bytes))
         .finish()
         .map_err(|e| MetricsError::new(&csv, e))
+}
+
+/// The records of a CSV table as far as its last whole line (a live table's unfinished last
+/// row dropped, as [`read_table`] does), each parsed into `T`'s fields: the values a run wrote,
+/// so that [`records_frame`] makes of them the table the run would have written.
+pub fn read_csv_records<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, MetricsError> {
+    let mut bytes = std::fs::read(path).map_err(|e| MetricsError::new(path, e))?;
+    let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    bytes.truncate(whole);
+    csv::Reader::from_reader(bytes.as_slice())
+        .deserialize()
+        .collect::<Result<Vec<T>, _>>()
+        .map_err(|e| MetricsError::new(path, e))
 }
 
 /// A column as `dtype` (a table read from CSV types a column by its values: a float column of

@@ -10,7 +10,8 @@
 //! - A run's `manifest.json` is written when it starts (`running`) and rewritten when it ends
 //!   (`done`, `diverged` or `failed` with the reason) or a signal stops it (`interrupted`);
 //!   every file is written atomically. While it runs its tables are live CSV files; when it
-//!   ends or stops, the whole tables in CSV and Parquet.
+//!   ends or stops, the whole tables in CSV and Parquet (a run killed outright keeps the CSV
+//!   ones: [`write_missing_parquet`] writes their Parquet copies once its process is gone).
 //! - Every `checkpoint_every` episodes (`[run]`, default 50) a run saves `checkpoint.bin`:
 //!   networks, optimisers, replay buffer, schedule position, every random stream, and the
 //!   records so far. A sweep run again on the same folder skips runs whose manifest says they
@@ -58,9 +59,14 @@ const LOCKS: &str = ".locks";
 
 /// Takes the run's lock in the sweep folder, or `None` if another process holds it.
 fn lock_run(folder: &Path, spec: &RunSpec) -> anyhow::Result<Option<std::fs::File>> {
+    lock_run_named(folder, spec.task, spec.method.name(), spec.seed)
+}
+
+/// [`lock_run`] for the run of `task`, `method` and `seed`, as its manifest names it.
+fn lock_run_named(folder: &Path, task: Task, method: &str, seed: u64) -> anyhow::Result<Option<std::fs::File>> {
     let dir = folder.join(LOCKS);
     std::fs::create_dir_all(&dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-    let path = dir.join(format!("{}-{}-seed-{}.lock", spec.task.slug(), spec.method.name(), spec.seed));
+    let path = dir.join(format!("{}-{}-seed-{}.lock", task.slug(), method, seed));
     let file = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(&path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     match file.try_lock() {
         Ok(()) => Ok(Some(file)),
@@ -1095,6 +1101,58 @@ fn write_records(dir: &Path, sink: &MemorySink) -> anyhow::Result<()> {
     write_table(&mut records_frame(&sink.updates, &UPDATE_COLUMNS)?, dir, "updates")?;
     write_table(&mut records_frame(&sink.evaluations, &EVALUATION_COLUMNS)?, dir, "evaluations")?;
     Ok(())
+}
+
+/// What [`write_missing_parquet`] found in one run folder.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ParquetTables {
+    /// The Parquet tables it wrote from the CSV ones, with their rows.
+    Wrote(Vec<(String, usize)>),
+    /// Its episode and evaluation tables were in both formats already.
+    Complete,
+    /// A process is running it (it holds the run's lock): its tables are left to that process.
+    Running,
+}
+
+/// Gives every run folder under `folder` (a run, a sweep or a folder of sweeps) whose process is
+/// gone the Parquet copies of its episode and evaluation tables it lacks, from its CSV ones: a
+/// run killed before it could write them, or stopped by a signal by a version that wrote only its
+/// live CSV tables then. The CSV tables are left as they are; the full update table too (a
+/// committed run carries its smoothed copy, in both formats). A run resumed later removes them
+/// again, as it removes those it wrote itself.
+pub fn write_missing_parquet(folder: &Path) -> anyhow::Result<Vec<(PathBuf, ParquetTables)>> {
+    let manifests = find_manifests(folder);
+    anyhow::ensure!(!manifests.is_empty(), "{}: no run folder (one with a {MANIFEST}) under it", folder.display());
+    let mut found = Vec::new();
+    for manifest_path in manifests {
+        let dir = manifest_path.parent().expect("a file in a folder").to_path_buf();
+        let manifest = read_manifest(&dir).ok_or_else(|| anyhow::anyhow!("{}: not a run's manifest", manifest_path.display()))?;
+        // A run folder is <sweep>/<task>/<method>/seed-<k>; its lock is in the sweep's folder.
+        let absolute = dir.canonicalize().map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+        let sweep_folder = absolute.ancestors().nth(3).ok_or_else(|| anyhow::anyhow!("{}: not in a sweep's <task>/<method>/seed-<k> layout", dir.display()))?;
+        let Some(_lock) = lock_run_named(sweep_folder, manifest.task, &manifest.method, manifest.seed)? else {
+            found.push((dir, ParquetTables::Running));
+            continue;
+        };
+        let wrote: Vec<(String, usize)> = [parquet_from_csv::<EpisodeRecord>(&dir, "episodes", &EPISODE_COLUMNS)?, parquet_from_csv::<EvaluationRecord>(&dir, "evaluations", &EVALUATION_COLUMNS)?]
+            .into_iter()
+            .flatten()
+            .collect();
+        found.push((dir, if wrote.is_empty() { ParquetTables::Complete } else { ParquetTables::Wrote(wrote) }));
+    }
+    Ok(found)
+}
+
+/// Writes `dir/stem.parquet` from `dir/stem.csv`, its rows read as `T`, unless it exists;
+/// the file's name and rows if it wrote it.
+fn parquet_from_csv<T: Serialize + serde::de::DeserializeOwned>(dir: &Path, stem: &str, columns: &[&str]) -> anyhow::Result<Option<(String, usize)>> {
+    let parquet = dir.join(format!("{stem}.parquet"));
+    if parquet.exists() {
+        return Ok(None);
+    }
+    let mut frame = records_frame(&metrics::read_csv_records::<T>(&dir.join(format!("{stem}.csv")))?, columns)?;
+    metrics::write_parquet(&mut frame, &parquet)?;
+    Ok(Some((format!("{stem}.parquet"), frame.height())))
 }
 
 /// One row of the sweep summary.

@@ -224,7 +224,7 @@ fn figures_of_a_sweep() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     // Their whole tables are still there, as a run stopped by a signal leaves them.
-    assert!(stderr.contains("gap: microwave/three-phase/seed-0: unfinished (running), 3 of 3 episodes so far (drawn from its tables written when it stopped)"), "{stderr}");
+    assert!(stderr.contains("gap: microwave/three-phase/seed-0: unfinished (running), 3 of 3 episodes so far (drawn from its tables as it stopped)"), "{stderr}");
     let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
     let row = report.lines().find(|l| l.starts_with("| microwave | three-phase |")).unwrap_or_else(|| panic!("{report}"));
     assert!(row.starts_with("| microwave | three-phase | 0 of 3 ended (**unfinished**, the cells are records so far: seed 0 at 3/3, running — so far "), "{row}");

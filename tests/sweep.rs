@@ -257,7 +257,7 @@ fn dry_run_prints_the_grid_and_the_work() {
     assert!(!dir.join("results").exists());
 }
 
-/// One longer run that checkpoints every 2 episodes.
+/// One longer run that checkpoints and evaluates its policy every 2 episodes.
 const LONG_RUN: &str = r#"
 name = "long"
 preset = "paper"
@@ -273,6 +273,8 @@ updates_per_step = 1
 warmup_transitions = 20
 [run]
 checkpoint_every = 2
+evaluate_every = 2
+evaluation_episodes = 1
 [demos]
 source = "scripted"
 episodes = 2
@@ -322,6 +324,25 @@ fn a_run_killed_mid_way_continues_from_its_checkpoint() {
     }
     assert!(live_rows(&dir).len() < 14, "the live table stops where the run was killed");
 
+    // `tables` gives the killed run the Parquet tables it never wrote, from its live CSV ones:
+    // the finished run's first rows, the same values and types (its own clock).
+    let tables = |folder: &Path| Command::new(BIN).arg("tables").arg(folder).output().unwrap();
+    let out = tables(&dir.join("results/long"));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let killed_rows = live_rows(&dir);
+    assert!(text.contains(&format!("seed-3: wrote episodes.parquet ({} rows), evaluations.parquet (", killed_rows.len())), "{text}");
+    let parquet = |root: &Path, table: &str| kitchen_sac::metrics::read_parquet(&run_dir(root).join(format!("{table}.parquet"))).unwrap();
+    let (sealed, whole) = (parquet(&dir, "episodes"), parquet(&reference, "episodes"));
+    assert_eq!(sealed.schema(), whole.schema());
+    assert!(sealed.drop("wall_seconds").unwrap().equals_missing(&whole.drop("wall_seconds").unwrap().head(Some(killed_rows.len()))), "{sealed}\n{whole}");
+    let clock: Vec<f64> = killed_rows.iter().map(|row| row.split(',').nth(8).unwrap().parse().unwrap()).collect();
+    assert_eq!(sealed.column("wall_seconds").unwrap().f64().unwrap().into_no_null_iter().collect::<Vec<f64>>(), clock);
+    let (sealed, whole) = (parquet(&dir, "evaluations"), parquet(&reference, "evaluations"));
+    assert!(sealed.height() > 0 && sealed.equals_missing(&whole.head(Some(sealed.height()))), "{sealed}\n{whole}");
+    let again = String::from_utf8_lossy(&tables(&dir.join("results/long")).stdout).into_owned();
+    assert!(again.contains("seed-3: has its Parquet tables"), "{again}");
+
     let log = run_ok(sweep_command(&dir, LONG_RUN, &["--out", dir.join("results").to_str().unwrap()]));
     assert!(log.contains("resuming from its checkpoint after episode"), "{log}");
     assert!(log.contains("phase 3/3, success") && log.contains("env steps/s, ETA"), "the progress line says how learning goes: {log}");
@@ -335,6 +356,18 @@ fn a_run_killed_mid_way_continues_from_its_checkpoint() {
     let killed_process_seconds: f64 = seen.last().unwrap().split(',').nth(8).unwrap().parse().unwrap();
     assert!((manifest_seconds - last_episode_seconds).abs() <= 1e-6 * last_episode_seconds, "manifest {manifest_seconds} s, last episode {last_episode_seconds} s");
     assert!(manifest_seconds > killed_process_seconds, "manifest {manifest_seconds} s, the killed process's last episode {killed_process_seconds} s");
+
+    // What `tables` cannot read it names, and it writes nothing in its place.
+    let out = tables(&dir.join("cache"));
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("cache: no run folder (one with a manifest.json) under it"), "{out:?}");
+    let episodes_csv = run_dir(&reference).join("episodes.csv");
+    let text = std::fs::read_to_string(&episodes_csv).unwrap();
+    std::fs::write(&episodes_csv, text.replacen("\n3,", "\n3x,", 1)).unwrap();
+    std::fs::remove_file(run_dir(&reference).join("episodes.parquet")).unwrap();
+    let out = tables(&reference.join("results"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("seed-3/episodes.csv: ") && stderr.contains("line: 5"), "{stderr}");
+    assert!(!run_dir(&reference).join("episodes.parquet").exists());
 }
 
 #[test]
@@ -467,6 +500,11 @@ fn a_run_another_process_is_running_is_skipped() {
     let second = run_ok(sweep_command(&dir, &long, &["--out", out.to_str().unwrap()]));
     assert!(second.contains("microwave / three-phase / seed 3: being run by another process on this folder, skipped"), "{second}");
     assert!(second.contains("0 runs ran") && second.contains("not run here: microwave / three-phase / seed 3"), "{second}");
+    // `tables` leaves its live tables to it.
+    let tables = Command::new(BIN).arg("tables").arg(&out).output().unwrap();
+    let text = String::from_utf8_lossy(&tables.stdout);
+    assert!(tables.status.success() && text.contains("seed-3: being run by another process, left alone"), "{text}");
+    assert!(!episodes.with_file_name("episodes.parquet").exists());
     assert!(first.try_wait().unwrap().is_none(), "the first sweep is still running");
     assert!(Command::new("kill").args(["-TERM", &first.id().to_string()]).status().unwrap().success());
     assert_eq!(first.wait().unwrap().code(), Some(75));
