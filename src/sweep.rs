@@ -1057,7 +1057,17 @@ fn run_one(spec: &RunSpec, dir: &Path, demos: Option<&DemonstrationSet>, context
     // keeps), so a stopped run's folder is as readable as an ended one's until it is resumed.
     sink.live = None;
     let interrupted = matches!(result, Ok(RunOutcome::Interrupted { .. }));
-    write_records(dir, &sink.records)?;
+    match write_records(dir, &sink.records) {
+        Ok(()) => {}
+        // A stopped run's checkpoint holds every record and its live CSV tables stay whole (each
+        // table is replaced atomically or not at all), so its folder stays readable and resumable:
+        // the manifest still says where it stopped, and `tables` writes the Parquet ones later.
+        Err(e) if interrupted => eprintln!(
+            "{}: its whole tables were not written ({e:#}); its CSV tables hold its records, `kitchen-sac tables` writes their Parquet copies",
+            spec.label()
+        ),
+        Err(e) => return Err(e),
+    }
     let records = &sink.records;
     manifest.episodes = records.episodes.len();
     manifest.env_steps = records.episodes.last().map_or(0, |e| e.env_steps);

@@ -425,8 +425,11 @@ fn overrides_are_recorded_and_a_folder_refuses_another_configuration() {
 }
 
 /// Sends `signal` to a sweep in the middle of its run, then checks what it left and that the
-/// same command finishes it with the records of an uninterrupted sweep.
-fn stopped_by(signal: &str, name: &str) {
+/// same command finishes it with the records of an uninterrupted sweep. With `block_parquet`,
+/// the stopped run cannot write its episode table's Parquet file (a directory where its temporary
+/// file goes, as a full disk would refuse it): it still stops as it should, keeping CSV tables
+/// that `tables` completes.
+fn stopped_by(signal: &str, name: &str, block_parquet: bool) {
     let reference = scratch(&format!("{name}-uninterrupted"));
     run_ok(sweep_command(&reference, LONG_RUN, &["--out", reference.join("results").to_str().unwrap()]));
     let run_dir = |root: &Path| root.join("results/long/microwave/three-phase/seed-3");
@@ -439,10 +442,15 @@ fn stopped_by(signal: &str, name: &str) {
         assert!(started.elapsed() < Duration::from_secs(120), "no episodes in time");
         std::thread::sleep(Duration::from_millis(2));
     }
+    let blocker = run_dir(&dir).join(format!(".episodes.parquet.tmp-{}", child.id()));
+    if block_parquet {
+        std::fs::create_dir(&blocker).unwrap();
+    }
     assert!(Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap().success());
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(75), "{stderr}");
+    assert_eq!(stderr.contains("its whole tables were not written"), block_parquet, "{stderr}");
     assert!(stderr.contains("stopped by a signal") && stderr.contains("interrupted: microwave / three-phase / seed 3"), "{stderr}");
     let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir(&dir).join("manifest.json")).unwrap()).unwrap();
     assert_eq!(manifest["status"], "interrupted", "{manifest}");
@@ -451,6 +459,14 @@ fn stopped_by(signal: &str, name: &str) {
     assert!(run_dir(&dir).join("checkpoint.bin").exists(), "a checkpoint where it stopped");
     let rows = std::fs::read_to_string(run_dir(&dir).join("episodes.csv")).unwrap().lines().count() - 1;
     assert_eq!(rows, episodes, "no episode after the checkpoint");
+    if block_parquet {
+        assert!(stderr.contains("`kitchen-sac tables` writes their Parquet copies"), "{stderr}");
+        assert!(!run_dir(&dir).join("episodes.parquet").exists() && !run_dir(&dir).join("evaluations.parquet").exists());
+        std::fs::remove_dir(&blocker).unwrap();
+        let tables = Command::new(BIN).arg("tables").arg(dir.join("results")).output().unwrap();
+        let text = String::from_utf8_lossy(&tables.stdout);
+        assert!(tables.status.success() && text.contains(&format!("seed-3: wrote episodes.parquet ({episodes} rows)")), "{text}");
+    }
     // A stopped run's whole tables, as an ended run has them: the Parquet ones hold the CSV's rows.
     for table in ["episodes", "evaluations"] {
         let csv_rows = std::fs::read_to_string(run_dir(&dir).join(format!("{table}.csv"))).unwrap().lines().count() - 1;
@@ -529,10 +545,10 @@ fn a_run_another_process_is_running_is_skipped() {
 
 #[test]
 fn sigterm_checkpoints_the_running_runs_and_exits_for_a_requeue() {
-    stopped_by("-TERM", "sigterm");
+    stopped_by("-TERM", "sigterm", false);
 }
 
 #[test]
-fn ctrl_c_stops_a_sweep_the_same_way() {
-    stopped_by("-INT", "sigint");
+fn ctrl_c_stops_a_sweep_the_same_way_even_where_its_tables_cannot_be_written() {
+    stopped_by("-INT", "sigint", true);
 }
