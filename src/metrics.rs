@@ -174,9 +174,7 @@ pub fn read_table(dir: &Path, stem: &str) -> Result<DataFrame, MetricsError> {
         return read_parquet(&parquet);
     }
     let csv = dir.join(format!("{stem}.csv"));
-    let mut bytes = std::fs::read(&csv).map_err(|e| MetricsError::new(&csv, e))?;
-    let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-    bytes.truncate(whole);
+    let bytes = whole_lines(&csv)?;
     // Every row read for the types: a loss column may hold only whole numbers at first.
     CsvReadOptions::default()
         .with_has_header(true)
@@ -190,13 +188,20 @@ pub fn read_table(dir: &Path, stem: &str) -> Result<DataFrame, MetricsError> {
 /// row dropped, as [`read_table`] does), each parsed into `T`'s fields: the values a run wrote,
 /// so that [`records_frame`] makes of them the table the run would have written.
 pub fn read_csv_records<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, MetricsError> {
-    let mut bytes = std::fs::read(path).map_err(|e| MetricsError::new(path, e))?;
-    let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-    bytes.truncate(whole);
+    let bytes = whole_lines(path)?;
     csv::Reader::from_reader(bytes.as_slice())
         .deserialize()
         .collect::<Result<Vec<T>, _>>()
         .map_err(|e| MetricsError::new(path, e))
+}
+
+/// A CSV file's bytes as far as its last newline: a run appends whole rows, so anything after
+/// the last newline is a row it was still writing.
+fn whole_lines(path: &Path) -> Result<Vec<u8>, MetricsError> {
+    let mut bytes = std::fs::read(path).map_err(|e| MetricsError::new(path, e))?;
+    let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    bytes.truncate(whole);
+    Ok(bytes)
 }
 
 /// A column as `dtype` (a table read from CSV types a column by its values: a float column of
