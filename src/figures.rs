@@ -39,6 +39,7 @@ use std::sync::Once;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::demos::source::DemoSource;
 use crate::env::kitchen::Task;
@@ -338,6 +339,22 @@ fn unfinished_state(run: &Run) -> &'static str {
         RunStatus::Interrupted => "interrupted, no checkpoint here: reruns from its start",
         _ => "running",
     }
+}
+
+/// The unfinished seeds among `runs`, each with its episodes so far, grouped by their state, which
+/// each group names once: "seed 1 at 525/1400, seed 2 at 341/1400 (interrupted, …); seed 4 at
+/// 12/1400 (running)". Empty when every run ended.
+fn unfinished_seeds<'a>(runs: impl IntoIterator<Item = &'a Run>) -> String {
+    let mut by_state: Vec<(&str, Vec<String>)> = Vec::new();
+    for run in runs.into_iter().filter(|r| r.manifest.status.is_unfinished()) {
+        let seed = format!("seed {} at {}/{}", run.spec.seed, run.episodes.len(), run.spec.run.schedule.total_episodes());
+        let state = unfinished_state(run);
+        match by_state.iter_mut().find(|(s, _)| *s == state) {
+            Some((_, seeds)) => seeds.push(seed),
+            None => by_state.push((state, vec![seed])),
+        }
+    }
+    by_state.iter().map(|(state, seeds)| format!("{} ({state})", seeds.join(", "))).collect::<Vec<_>>().join("; ")
 }
 
 /// One row of `updates-smoothed.{csv,parquet}`: every `stride`-th update, each value smoothed
@@ -768,19 +785,64 @@ fn update_boundaries(run: &Run, episode_bounds: &[usize]) -> Vec<usize> {
     episode_bounds.iter().filter_map(|&b| run.updates.iter().find(|u| u.episode >= b).map(|u| u.update)).collect()
 }
 
-/// A figure's title across its header, in the largest font up to 22 px that fits the width (an
-/// unfinished run's title, which names the run and its episodes, would be cut at both edges).
+/// A figure's title across its header: on one line in the largest font up to 22 px that fits the
+/// width, else wrapped at spaces onto as many lines as the header's height holds, in the largest
+/// font that fits them all (an unfinished run's title names its seeds and their episodes; on one
+/// line it ran past both edges of the figure).
 fn title_header<DB: DrawingBackend>(header: &DrawingArea<DB, Shift>, title: &str) -> PlotResult
 where
     DB::ErrorType: 'static,
 {
-    let room = header.dim_in_pixel().0.saturating_sub(20);
-    let mut size = 22;
-    while size > 12 && header.estimate_text_size(title, &("sans-serif", size).into_text_style(header))?.0 > room {
-        size -= 1;
+    let (width, height) = header.dim_in_pixel();
+    let width_at = |text: &str, size: u32| header.estimate_text_size(text, &("sans-serif", size).into_text_style(header)).map(|(w, _)| w);
+    let (size, lines) = title_lines(title, width.saturating_sub(20), height.saturating_sub(6), width_at)?;
+    let line_height = title_line_height(size);
+    // Lines in a block centred on the header's middle, each centred across it.
+    let top = (height.saturating_sub(line_height * lines.len() as u32) / 2) as i32;
+    let style = ("sans-serif", size).into_text_style(header).pos(Pos::new(HPos::Center, VPos::Top));
+    for (i, line) in lines.iter().enumerate() {
+        header.draw_text(line, &style, ((width / 2) as i32, top + (i as u32 * line_height) as i32))?;
     }
-    header.titled(title, ("sans-serif", size))?;
     Ok(())
+}
+
+/// The height one title line takes at font `size`, its gap to the next included.
+fn title_line_height(size: u32) -> u32 {
+    size * 6 / 5
+}
+
+/// The font size and lines of a title `room` pixels wide and `height` high: one line in the
+/// largest size from 22 down to 16 px that fits; else the largest size down to 9 px whose
+/// wrapping at spaces fits every line across and all of them down. Where even that fails (a word
+/// wider than the header), the smallest size's wrapping, so nothing of the title is dropped.
+fn title_lines<E>(title: &str, room: u32, height: u32, width_at: impl Fn(&str, u32) -> Result<u32, E>) -> Result<(u32, Vec<String>), E> {
+    for size in (16..=22).rev() {
+        if width_at(title, size)? <= room {
+            return Ok((size, vec![title.to_string()]));
+        }
+    }
+    let wrap = |size: u32| -> Result<(Vec<String>, bool), E> {
+        let mut lines: Vec<String> = Vec::new();
+        let mut fits = true;
+        for word in title.split(' ') {
+            let joined = lines.last().map(|line| format!("{line} {word}"));
+            match joined {
+                Some(joined) if width_at(&joined, size)? <= room => *lines.last_mut().unwrap() = joined,
+                _ => {
+                    fits &= width_at(word, size)? <= room;
+                    lines.push(word.to_string());
+                }
+            }
+        }
+        Ok((lines, fits))
+    };
+    for size in (9..=21).rev() {
+        let (lines, fits) = wrap(size)?;
+        if fits && lines.len() as u32 * title_line_height(size) <= height {
+            return Ok((size, lines));
+        }
+    }
+    Ok((9, wrap(9)?.0))
 }
 
 /// A loss panel: its name, the column it draws, its y axis.
@@ -1081,17 +1143,13 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
             None => format!("training-{}-{}", task.slug(), method.name()),
         };
         let missing: Vec<String> = runs.iter().filter(|r| r.spec.task == *task && r.spec.method == *method && r.episodes.is_empty()).map(|r| format!("seed {}", r.spec.seed)).collect();
-        let unfinished: Vec<String> = group
-            .iter()
-            .filter(|r| r.manifest.status.is_unfinished())
-            .map(|r| format!("seed {} at {}/{}, {}", r.spec.seed, r.episodes.len(), r.spec.run.schedule.total_episodes(), unfinished_state(r)))
-            .collect();
+        let unfinished = unfinished_seeds(group.iter().copied());
         let demo_label = demonstrations_label(group.iter().copied());
         let title = format!(
             "{}{task}, {method}{demo_label}{}{}{}",
             paper_figure(*method, *task).map(|n| format!("Paper Figure {n}: ")).unwrap_or_default(),
             backend_label(&backends(group.iter().copied())),
-            if unfinished.is_empty() { String::new() } else { format!(" — UNFINISHED: {}", unfinished.join("; ")) },
+            if unfinished.is_empty() { String::new() } else { format!(" — UNFINISHED: {unfinished}") },
             if missing.is_empty() { String::new() } else { format!(" — missing: {}", missing.join(", ")) }
         );
         render!(files, out, stem, (1400, 1000), |root| draw_training(&root, &title, group, options.ema_alpha));
@@ -1599,23 +1657,40 @@ mod tests {
         assert_eq!(mean_of_short_and_long[15].1, (1.0, 1.0, 1.0), "one seed left: its value, no band");
     }
 
-    #[test]
-    fn a_title_too_long_for_its_header_gets_a_smaller_font() {
+    /// A title's font size and lines in a header of `width` × 50 px, measured as the figures measure them.
+    fn header_lines(title: &str, width: u32) -> (u32, Vec<String>, u32) {
         register_font();
-        // The SVG's font-size is the style's size scaled by plotters, so compare two of them.
-        let font_size = |title: &str| -> f64 {
-            let mut svg = String::new();
-            {
-                let header = SVGBackend::with_string(&mut svg, (600, 50)).into_drawing_area();
-                title_header(&header, title).unwrap();
-            }
-            let at = svg.find("font-size=\"").expect("a text element") + "font-size=\"".len();
-            svg[at..].split('"').next().unwrap().parse().unwrap()
-        };
-        let (short, also_short) = (font_size("Paper Figure 8: slide cabinet"), font_size("Paper Figure 7: hinge cabinet"));
-        assert_eq!(short, also_short, "a title that fits keeps the full size");
-        let long = font_size("Paper Figure 7: hinge cabinet, three-phase (synthetic scripted demonstrations), MuJoCo 3.3.7, bf16 — UNFINISHED");
-        assert!(long < short * 0.8, "{long} against {short}");
+        let mut svg = String::new();
+        let header = SVGBackend::with_string(&mut svg, (width, 50)).into_drawing_area();
+        let width_at = |text: &str, size: u32| header.estimate_text_size(text, &("sans-serif", size).into_text_style(&header)).map(|(w, _)| w);
+        let (size, lines) = title_lines(title, width - 20, 44, width_at).unwrap();
+        let widest = lines.iter().map(|l| width_at(l, size).unwrap()).max().unwrap();
+        (size, lines, widest)
+    }
+
+    #[test]
+    fn a_title_too_long_for_its_header_gets_a_smaller_font_then_more_lines() {
+        let (short, lines, _) = header_lines("Paper Figure 8: slide cabinet", 600);
+        assert_eq!((short, lines.len()), (22, 1), "a title that fits keeps the full size on one line");
+        let (smaller, lines, widest) = header_lines("Paper Figure 7: hinge cabinet, three-phase (synthetic scripted demonstrations)", 700);
+        assert!(smaller < 22 && lines.len() == 1 && widest <= 680, "{smaller} px, {lines:?}, {widest} px");
+        // Session 46's Figure 6 title: on one line it ran past both edges even at 12 px.
+        let long = "Paper Figure 6: top burner, three-phase (synthetic scripted demonstrations), MuJoCo 3.3.7, f32 — UNFINISHED: seed 1 at 525/1400, \
+                    seed 2 at 341/1400, seed 3 at 1172/1400 (interrupted, no checkpoint here: reruns from its start); seed 4 at 12/1400 (running)";
+        let (size, lines, widest) = header_lines(long, 1400);
+        assert!(lines.len() >= 2, "{lines:?}");
+        assert!(widest <= 1380, "every line fits across: {widest} px of 1380");
+        assert!(lines.len() as u32 * title_line_height(size) <= 44, "and all of them down: {} lines at {size} px", lines.len());
+        assert!(size >= 12, "in a readable size: {size} px");
+        assert_eq!(lines.join(" "), long, "nothing of the title is dropped");
+        // The header draws each line.
+        let mut svg = String::new();
+        {
+            let header = SVGBackend::with_string(&mut svg, (1400, 50)).into_drawing_area();
+            title_header(&header, long).unwrap();
+        }
+        let drawn: Vec<&str> = svg.split("<text").skip(1).filter_map(|e| Some(e.split_once('>')?.1.split_once("</text>")?.0.trim())).collect();
+        assert_eq!(drawn, lines, "{svg}");
     }
 
     #[test]

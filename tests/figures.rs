@@ -47,6 +47,12 @@ fn sweep(dir: &Path) -> PathBuf {
     dir.join("results/fig")
 }
 
+/// The words of an SVG's text elements in order, one space between elements (a long title
+/// wraps onto several).
+fn svg_text(svg: &str) -> String {
+    svg.split("<text").skip(1).filter_map(|element| Some(element.split_once('>')?.1.split_once("</text>")?.0.trim())).collect::<Vec<_>>().join(" ")
+}
+
 fn figures(folder: &Path) -> std::process::Output {
     Command::new(BIN).arg("figures").arg(folder).output().unwrap()
 }
@@ -161,7 +167,7 @@ fn figures_of_a_sweep() {
     assert!(out.status.success() && !String::from_utf8_lossy(&out.stderr).contains("gap:"), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(std::fs::read(folder.join("figures/figure-5-microwave-three-phase.svg")).unwrap(), before, "the losses as before");
     let svg = std::fs::read_to_string(&critic_svg).unwrap();
-    assert!(svg.contains("2 of 3 seeds (the rest recorded no Q or entropy)"), "the figure says who is left out");
+    assert!(svg_text(&svg).contains("2 of 3 seeds (the rest recorded no Q or entropy)"), "the figure says who is left out");
     let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
     let critics = report.split("## Critics and policy").nth(1).unwrap().split("\n## ").next().unwrap();
     assert!(!critics.contains("| microwave | three-phase | 0 |") && critics.contains("| microwave | three-phase | 1 |"), "{critics}");
@@ -198,14 +204,14 @@ fn figures_of_a_sweep() {
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("gap: microwave/three-phase/seed-1: unfinished (running), 2 of 3 episodes so far (drawn from its live tables)"), "{stderr}");
     let svg = std::fs::read_to_string(folder.join("figures/figure-5-microwave-three-phase.svg")).unwrap();
-    assert!(svg.contains("UNFINISHED: seed 1 at 2/3, running"), "the figure marks the unfinished run");
+    assert!(svg_text(&svg).contains("UNFINISHED: seed 1 at 2/3 (running)"), "the figure marks the unfinished run");
     let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
     assert!(
         report.contains("| microwave | three-phase | 2 of 3 ended (**unfinished, not in the mean**: seed 1 at 2/3, running — so far 1.00 / 0.00 / – / 0.50) | 0.00 [0.00, 0.00] |"),
         "the report's table marks it and leaves it out of the mean: {report}"
     );
     let final_svg = std::fs::read_to_string(folder.join("figures/final-success.svg")).unwrap();
-    assert!(final_svg.contains("ended runs only (1 unfinished left out)"), "the final-success figure says it leaves the run out");
+    assert!(svg_text(&final_svg).contains("ended runs only (1 unfinished left out)"), "the final-success figure says it leaves the run out");
     let summary = std::fs::read_to_string(folder.join("summary.csv")).unwrap();
     assert!(summary.lines().any(|l| l.starts_with("microwave,three-phase,1,running,2,")), "{summary}");
     assert_eq!(summary_row(&summary), ended_row, "the final losses are kept");
@@ -243,14 +249,14 @@ fn figures_of_a_sweep() {
     let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
     assert!(report.contains("- slide-cabinet/sac/seed-2: missing episodes.parquet"), "{report}");
     let svg = std::fs::read_to_string(folder.join("figures/training-slide-cabinet-sac.svg")).unwrap();
-    assert!(svg.contains("missing: seed 2"), "the figure names the missing seed");
+    assert!(svg_text(&svg).contains("missing: seed 2"), "the figure names the missing seed");
 
     // The physics backend is on every title and in the report.
     let backend = format!("MuJoCo {}, f32", kitchen_sac::sim::library_version_string());
     assert!(report.contains(&format!("All 18 runs were simulated on {backend} (the MuJoCo release, then the precision")), "{report}");
     for stem in &expected {
         let svg = std::fs::read_to_string(folder.join(format!("figures/{stem}.svg"))).unwrap();
-        assert!(svg.contains(&backend) && !svg.contains("MIXED"), "{stem} names {backend}");
+        assert!(svg_text(&svg).contains(&backend) && !svg_text(&svg).contains("MIXED"), "{stem} names {backend}");
     }
 
     // Runs from two backends in one folder: a warning, marked titles, and a report that says so.
@@ -269,7 +275,7 @@ fn figures_of_a_sweep() {
     assert!(report.contains(&format!("| **MIXED**: MuJoCo 0.0.1, bf16: 1 run, {backend}: 2 runs |")), "{report}");
     for (stem, mixed) in [("final-success", true), ("success-microwave", true), ("figure-3-microwave-sac", true), ("figure-4-microwave-sac-demos", false)] {
         let svg = std::fs::read_to_string(folder.join(format!("figures/{stem}.svg"))).unwrap();
-        assert_eq!(svg.contains("MIXED BACKENDS"), mixed, "{stem}");
+        assert_eq!(svg_text(&svg).contains("MIXED BACKENDS"), mixed, "{stem}");
     }
 
     // A snapshot figure whose policy succeeded but whose weights are not here (a clone keeps
