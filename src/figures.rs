@@ -794,8 +794,7 @@ where
     DB::ErrorType: 'static,
 {
     let (width, height) = header.dim_in_pixel();
-    let width_at = |text: &str, size: u32| header.estimate_text_size(text, &("sans-serif", size).into_text_style(header)).map(|(w, _)| w);
-    let (size, lines) = title_lines(title, width.saturating_sub(20), height.saturating_sub(6), width_at)?;
+    let (size, lines) = header_title_lines(header, title)?;
     let line_height = title_line_height(size);
     // Lines in a block centred on the header's middle, each centred across it.
     let top = (height.saturating_sub(line_height * lines.len() as u32) / 2) as i32;
@@ -804,6 +803,14 @@ where
         header.draw_text(line, &style, ((width / 2) as i32, top + (i as u32 * line_height) as i32))?;
     }
     Ok(())
+}
+
+/// The font size and lines `title_header` draws `title` in, measured in the header's own fonts:
+/// its text box is the header less 10 px at each side and 3 px above and below.
+fn header_title_lines<DB: DrawingBackend>(header: &DrawingArea<DB, Shift>, title: &str) -> Result<(u32, Vec<String>), DrawingAreaErrorKind<DB::ErrorType>> {
+    let (width, height) = header.dim_in_pixel();
+    let width_at = |text: &str, size: u32| header.estimate_text_size(text, &("sans-serif", size).into_text_style(header)).map(|(w, _)| w);
+    title_lines(title, width.saturating_sub(20), height.saturating_sub(6), width_at)
 }
 
 /// The height one title line takes at font `size`, its gap to the next included.
@@ -1657,14 +1664,14 @@ mod tests {
         assert_eq!(mean_of_short_and_long[15].1, (1.0, 1.0, 1.0), "one seed left: its value, no band");
     }
 
-    /// A title's font size and lines in a header of `width` × 50 px, measured as the figures measure them.
+    /// A title's font size, lines and widest line in a header of `width` × 50 px, as the header draws it.
     fn header_lines(title: &str, width: u32) -> (u32, Vec<String>, u32) {
         register_font();
         let mut svg = String::new();
         let header = SVGBackend::with_string(&mut svg, (width, 50)).into_drawing_area();
-        let width_at = |text: &str, size: u32| header.estimate_text_size(text, &("sans-serif", size).into_text_style(&header)).map(|(w, _)| w);
-        let (size, lines) = title_lines(title, width - 20, 44, width_at).unwrap();
-        let widest = lines.iter().map(|l| width_at(l, size).unwrap()).max().unwrap();
+        let (size, lines) = header_title_lines(&header, title).unwrap();
+        let style = ("sans-serif", size).into_text_style(&header);
+        let widest = lines.iter().map(|l| header.estimate_text_size(l, &style).unwrap().0).max().unwrap();
         (size, lines, widest)
     }
 
