@@ -820,36 +820,55 @@ fn title_line_height(size: u32) -> u32 {
 
 /// The font size and lines of a title `room` pixels wide and `height` high: one line in the
 /// largest size from 22 down to 16 px that fits; else the largest size down to 9 px whose
-/// wrapping at spaces fits every line across and all of them down. Where even that fails (a word
-/// wider than the header), the smallest size's wrapping, so nothing of the title is dropped.
+/// wrapping at spaces fits every line across and all of them down. At each size a wrapping that
+/// ends its lines where the title's phrases end (after a comma, semicolon, colon or dash) comes
+/// first, so "seed 3 at 1359/1400" stays on one line; where that takes too many lines, lines
+/// filled word by word. Where even that fails (a word wider than the header), the smallest
+/// size's wrapping, so nothing of the title is dropped.
 fn title_lines<E>(title: &str, room: u32, height: u32, width_at: impl Fn(&str, u32) -> Result<u32, E>) -> Result<(u32, Vec<String>), E> {
     for size in (16..=22).rev() {
         if width_at(title, size)? <= room {
             return Ok((size, vec![title.to_string()]));
         }
     }
-    let wrap = |size: u32| -> Result<(Vec<String>, bool), E> {
-        let mut lines: Vec<String> = Vec::new();
+    let ends_phrase = |word: &str| word == "—" || word.ends_with([',', ';', ':']);
+    // Lines filled word by word; with `at_phrases`, a word that does not fit takes with it to the
+    // next line the words since the line's last phrase end, where the line keeps half its room.
+    let wrap = |size: u32, at_phrases: bool| -> Result<(Vec<String>, bool), E> {
+        let mut lines: Vec<Vec<&str>> = Vec::new();
         let mut fits = true;
         for word in title.split(' ') {
-            let joined = lines.last().map(|line| format!("{line} {word}"));
-            match joined {
-                Some(joined) if width_at(&joined, size)? <= room => *lines.last_mut().unwrap() = joined,
-                _ => {
-                    fits &= width_at(word, size)? <= room;
-                    lines.push(word.to_string());
+            let Some(line) = lines.last_mut() else {
+                fits &= width_at(word, size)? <= room;
+                lines.push(vec![word]);
+                continue;
+            };
+            if width_at(&format!("{} {word}", line.join(" ")), size)? <= room {
+                line.push(word);
+                continue;
+            }
+            let mut next = Vec::new();
+            if let Some(cut) = line.iter().rposition(|w| ends_phrase(w)).map(|i| i + 1).filter(|&cut| at_phrases && cut < line.len()) {
+                let carried = format!("{} {word}", line[cut..].join(" "));
+                if width_at(&line[..cut].join(" "), size)? * 2 >= room && width_at(&carried, size)? <= room {
+                    next = line.split_off(cut);
                 }
             }
+            next.push(word);
+            fits &= width_at(&next.join(" "), size)? <= room;
+            lines.push(next);
         }
-        Ok((lines, fits))
+        Ok((lines.iter().map(|line| line.join(" ")).collect(), fits))
     };
     for size in (9..=21).rev() {
-        let (lines, fits) = wrap(size)?;
-        if fits && lines.len() as u32 * title_line_height(size) <= height {
-            return Ok((size, lines));
+        for at_phrases in [true, false] {
+            let (lines, fits) = wrap(size, at_phrases)?;
+            if fits && lines.len() as u32 * title_line_height(size) <= height {
+                return Ok((size, lines));
+            }
         }
     }
-    Ok((9, wrap(9)?.0))
+    Ok((9, wrap(9, false)?.0))
 }
 
 /// A loss panel: its name, the column it draws, its y axis.
@@ -1690,6 +1709,8 @@ mod tests {
         assert!(lines.len() as u32 * title_line_height(size) <= 44, "and all of them down: {} lines at {size} px", lines.len());
         assert!(size >= 12, "in a readable size: {size} px");
         assert_eq!(lines.join(" "), long, "nothing of the title is dropped");
+        let ends_phrase = |line: &str| line.ends_with([',', ';', ':']) || line.ends_with('—');
+        assert!(lines[..lines.len() - 1].iter().all(|line| ends_phrase(line)), "lines end where phrases end: {lines:?}");
         // The header draws each line.
         let mut svg = String::new();
         {
