@@ -1194,7 +1194,16 @@ pub fn make_figures(folder: &Path, options: &FigureOptions) -> anyhow::Result<Fi
         let by_method: Vec<(Method, Vec<&Run>)> = Method::ALL.iter().filter_map(|m| groups.get(&(*task, *m)).map(|g| (*m, g.clone()))).collect();
         let stem = format!("success-{}", task.slug());
         let drawn: Vec<&Run> = by_method.iter().flat_map(|(_, g)| g.iter().copied()).collect();
-        let title = format!("{task}: success rate of the three methods{}{}", demonstrations_label(drawn.iter().copied()), backend_label(&backends(drawn.iter().copied())));
+        let unfinished: Vec<String> = by_method
+            .iter()
+            .filter_map(|(method, group)| Some(unfinished_seeds(group.iter().copied())).filter(|u| !u.is_empty()).map(|u| format!("{method} {u}")))
+            .collect();
+        let title = format!(
+            "{task}: success rate of the three methods{}{}{}",
+            demonstrations_label(drawn.iter().copied()),
+            backend_label(&backends(drawn.iter().copied())),
+            if unfinished.is_empty() { String::new() } else { format!(" — UNFINISHED: {}", unfinished.join("; ")) }
+        );
         render!(files, out, stem, (1600, 700), |root| draw_comparison(&root, &title, &by_method, options));
         comparisons.push((*task, stem));
     }

@@ -205,6 +205,8 @@ fn figures_of_a_sweep() {
     assert!(stderr.contains("gap: microwave/three-phase/seed-1: unfinished (running), 2 of 3 episodes so far (drawn from its live tables)"), "{stderr}");
     let svg = std::fs::read_to_string(folder.join("figures/figure-5-microwave-three-phase.svg")).unwrap();
     assert!(svg_text(&svg).contains("UNFINISHED: seed 1 at 2/3 (running)"), "the figure marks the unfinished run");
+    let success_svg = std::fs::read_to_string(folder.join("figures/success-microwave.svg")).unwrap();
+    assert!(svg_text(&success_svg).contains("UNFINISHED: three-phase seed 1 at 2/3 (running)"), "so does the comparison of the methods");
     let report = std::fs::read_to_string(folder.join("REPORT.md")).unwrap();
     assert!(
         report.contains("| microwave | three-phase | 2 of 3 ended (**unfinished, not in the mean**: seed 1 at 2/3, running — so far 1.00 / 0.00 / – / 0.50) | 0.00 [0.00, 0.00] |"),
